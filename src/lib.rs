@@ -1,0 +1,3 @@
+//! sinmdm: Single Motion Diffusion in Rust.
+pub use sinmdm_model;
+pub use sinmdm_motion;
