@@ -9,6 +9,7 @@ pub mod config;
 pub mod device;
 pub mod embedding;
 pub mod error;
+pub mod features;
 pub mod import;
 pub mod model_file;
 pub mod qna;

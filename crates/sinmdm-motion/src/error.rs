@@ -7,11 +7,11 @@ use std::path::PathBuf;
 #[non_exhaustive]
 pub enum Error {
     /// A file could not be read or written.
-    #[error("{path}: {source}")]
+    #[error("{path}")]
     Io {
         /// the file
         path: PathBuf,
-        /// the cause
+        /// the cause (shown by error chains: `path: No such file or directory`)
         source: std::io::Error,
     },
     /// A BVH file is malformed.

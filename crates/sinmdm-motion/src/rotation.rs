@@ -100,13 +100,13 @@ impl Rot6 {
         let r0 = DVec3::new(r[0], r[1], r[2]);
         let r1 = DVec3::new(r[3], r[4], r[5]);
         let n0 = r0.length();
-        if !(n0 >= 1e-8) {
+        if n0.is_nan() || n0 < 1e-8 {
             return None;
         }
         let a = r0 / n0;
         let axr1 = a.cross(r1);
         let n1 = axr1.length();
-        if !(n1 >= 1e-8) {
+        if n1.is_nan() || n1 < 1e-8 {
             return None;
         }
         let c = axr1 / n1;

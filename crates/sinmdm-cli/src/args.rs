@@ -1,0 +1,261 @@
+//! The command line, as clap derives only. Each subcommand's arguments are turned into library
+//! calls by the file of the same name in `commands/`.
+
+use clap::{Args, Parser, Subcommand, ValueEnum};
+use std::path::PathBuf;
+
+/// sinmdm: learn the motion motifs of ONE animation clip of any skeleton and synthesize endless,
+/// varied, editable motion from it (Single Motion Diffusion, Raab et al., ICLR 2024).
+#[derive(Debug, Parser)]
+#[command(name = "sinmdm", version, about, long_about = None)]
+pub struct Cli {
+    /// What to do.
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+/// The subcommands.
+#[derive(Debug, Subcommand)]
+pub enum Command {
+    /// Show a clip's skeleton, channels, frames, frame rate, units, up axis and contact joints.
+    #[command(after_help = "Example:\n  sinmdm inspect data/cmu_12_01_walk.bvh\n  sinmdm inspect walk.bvh --json")]
+    Inspect(InspectArgs),
+    /// Convert a clip: BVH → BVH (resampled, rescaled, re-oriented) or BVH → glTF (.glb/.gltf).
+    #[command(after_help = "Example:\n  sinmdm convert data/cmu_12_01_walk.bvh walk.glb\n  sinmdm convert walk.bvh walk30.bvh --fps 30")]
+    Convert(ConvertArgs),
+    /// Train a model on one clip.
+    #[command(after_help = "Example:\n  sinmdm train data/cmu_12_01_walk.bvh -o walk.model --preset fast")]
+    Train(TrainArgs),
+    /// Generate new motion from a trained model.
+    #[command(after_help = "Example:\n  sinmdm generate walk.model -o walk_new.bvh --seconds 10\n  sinmdm generate walk.model -o walk_new.glb --count 4")]
+    Generate(GenerateArgs),
+    /// Time one training step and one sampling step (compare with shared/bench/pytorch_step.py).
+    #[command(after_help = "Example:\n  sinmdm bench step --batch 64 --frames 128 --channels 174 --json")]
+    Bench(BenchArgs),
+}
+
+/// How a BVH file is read and brought to metres, Y-up.
+#[derive(Debug, Args, Clone)]
+pub struct ClipArgs {
+    /// Up axis of the file: x, y, z, -x, -y, -z or auto.
+    #[arg(long, default_value = "auto")]
+    pub up_axis: String,
+    /// Metres per file unit (e.g. 0.01 for centimetres); default: detected from the skeleton height.
+    #[arg(long, visible_alias = "scale")]
+    pub unit_scale: Option<f64>,
+    /// Drop a T-pose reference first frame: auto, none, or a number of frames.
+    #[arg(long, default_value = "auto")]
+    pub trim_start: String,
+    /// How position channels on non-root joints are read: auto, absolute or delta.
+    #[arg(long, default_value = "auto")]
+    pub joint_translation: String,
+    /// Treat a `Frames:` count that disagrees with the rows as an error.
+    #[arg(long)]
+    pub strict: bool,
+}
+
+/// `sinmdm inspect`
+#[derive(Debug, Args)]
+pub struct InspectArgs {
+    /// The BVH file.
+    pub clip: PathBuf,
+    /// Print JSON instead of text.
+    #[arg(long)]
+    pub json: bool,
+    /// How the clip is read.
+    #[command(flatten)]
+    pub clip_args: ClipArgs,
+    /// Contact joints by name (comma-separated); default: detected.
+    #[arg(long, value_delimiter = ',')]
+    pub contact_joints: Vec<String>,
+}
+
+/// Output format of motion files.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum Format {
+    /// BVH with the source's channel layout, names and frame time.
+    Bvh,
+    /// Binary glTF.
+    Glb,
+    /// glTF JSON with an embedded buffer.
+    Gltf,
+}
+
+/// `sinmdm convert`
+#[derive(Debug, Args)]
+pub struct ConvertArgs {
+    /// The BVH file to read.
+    pub input: PathBuf,
+    /// The file to write (.bvh, .glb or .gltf).
+    pub output: PathBuf,
+    /// Output frame rate: a number or `native` (default: native).
+    #[arg(long, default_value = "native")]
+    pub fps: String,
+    /// Output format (default: from the extension).
+    #[arg(long, value_enum)]
+    pub format: Option<Format>,
+    /// Write BVH in metres, Y-up instead of the file's own units and axes.
+    #[arg(long)]
+    pub output_metres: bool,
+    /// glTF: write a skeleton only, no proxy mesh.
+    #[arg(long)]
+    pub no_mesh: bool,
+    /// How the clip is read.
+    #[command(flatten)]
+    pub clip_args: ClipArgs,
+}
+
+/// Compute device.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum DeviceArg {
+    /// The pure-Rust CPU backend (Flex).
+    Cpu,
+    /// wgpu (needs the `wgpu` cargo feature).
+    Wgpu,
+    /// CUDA (needs the `cuda` cargo feature).
+    Cuda,
+}
+
+/// Training presets.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum Preset {
+    /// The paper's recipe (width 256, batch 64, 60k steps): hours on a CPU.
+    Paper,
+    /// The CPU recipe: minutes on a laptop.
+    Fast,
+    /// Seconds; for tests and smoke runs.
+    Tiny,
+}
+
+/// `sinmdm train`
+#[derive(Debug, Args)]
+pub struct TrainArgs {
+    /// The BVH clip to learn.
+    pub clip: PathBuf,
+    /// The model file to write.
+    #[arg(short, long)]
+    pub output: PathBuf,
+    /// Training recipe.
+    #[arg(long, value_enum, default_value = "fast")]
+    pub preset: Preset,
+    /// Number of optimizer steps (default: the preset's).
+    #[arg(long)]
+    pub steps: Option<usize>,
+    /// Copies of the clip per batch (default: the preset's).
+    #[arg(long)]
+    pub batch: Option<usize>,
+    /// Learning rate (default: the preset's).
+    #[arg(long)]
+    pub lr: Option<f64>,
+    /// Network width (default: the preset's).
+    #[arg(long)]
+    pub width: Option<usize>,
+    /// Model frame rate: a number or `native`.
+    #[arg(long, default_value = "30")]
+    pub fps: String,
+    /// Contact joints by name (comma-separated); default: detected.
+    #[arg(long, value_delimiter = ',')]
+    pub contact_joints: Vec<String>,
+    /// Contact speed threshold in m/s.
+    #[arg(long, default_value_t = 0.54)]
+    pub contact_speed: f64,
+    /// Compute device.
+    #[arg(long, value_enum, default_value = "cpu")]
+    pub device: DeviceArg,
+    /// Continue from the checkpoint next to the output (`OUTPUT.ckpt`).
+    #[arg(long)]
+    pub resume: bool,
+    /// Save a checkpoint every N steps (0: only at the end).
+    #[arg(long, default_value_t = 500)]
+    pub checkpoint_every: usize,
+    /// Random seed.
+    #[arg(long, default_value_t = 10)]
+    pub seed: u64,
+    /// How the clip is read.
+    #[command(flatten)]
+    pub clip_args: ClipArgs,
+}
+
+/// Samplers.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum SamplerArg {
+    /// Ancestral DDPM (all 1000 steps unless --steps).
+    Ddpm,
+    /// DDIM, eta = 0, on respaced steps.
+    Ddim,
+}
+
+/// `sinmdm generate`
+#[derive(Debug, Args)]
+pub struct GenerateArgs {
+    /// The model file.
+    pub model: PathBuf,
+    /// The file to write (.bvh, .glb or .gltf); with --count > 1 and BVH, a number is appended.
+    #[arg(short, long)]
+    pub output: PathBuf,
+    /// Length in seconds (default: the training clip's length).
+    #[arg(long, conflicts_with = "frames")]
+    pub seconds: Option<f64>,
+    /// Length in frames at the model frame rate.
+    #[arg(long)]
+    pub frames: Option<usize>,
+    /// Number of motions.
+    #[arg(long, default_value_t = 1)]
+    pub count: usize,
+    /// Random seed.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Sampler.
+    #[arg(long, value_enum, default_value = "ddim")]
+    pub sampler: SamplerArg,
+    /// Denoising steps (default: 50 for ddim, 1000 for ddpm).
+    #[arg(long)]
+    pub steps: Option<usize>,
+    /// Output format (default: from the extension).
+    #[arg(long, value_enum)]
+    pub format: Option<Format>,
+    /// Compute device.
+    #[arg(long, value_enum, default_value = "cpu")]
+    pub device: DeviceArg,
+}
+
+/// `sinmdm bench`
+#[derive(Debug, Args)]
+pub struct BenchArgs {
+    /// What to benchmark.
+    #[command(subcommand)]
+    pub what: BenchWhat,
+}
+
+/// Benchmarks.
+#[derive(Debug, Subcommand)]
+pub enum BenchWhat {
+    /// One training step (forward + backward + AdamW) and one sampling step (batch 1).
+    Step(BenchStepArgs),
+}
+
+/// `sinmdm bench step`
+#[derive(Debug, Args)]
+pub struct BenchStepArgs {
+    /// Batch size of the training step.
+    #[arg(long, default_value_t = 64)]
+    pub batch: usize,
+    /// Frames.
+    #[arg(long, default_value_t = 128)]
+    pub frames: usize,
+    /// Feature channels.
+    #[arg(long, default_value_t = 174)]
+    pub channels: usize,
+    /// Network width.
+    #[arg(long, default_value_t = 256)]
+    pub width: usize,
+    /// Timed iterations (after one warm-up).
+    #[arg(long, default_value_t = 5)]
+    pub iters: usize,
+    /// Print one JSON object.
+    #[arg(long)]
+    pub json: bool,
+    /// Compute device.
+    #[arg(long, value_enum, default_value = "cpu")]
+    pub device: DeviceArg,
+}

@@ -1,0 +1,31 @@
+//! One file per subcommand; `run` dispatches.
+
+mod bench;
+mod convert;
+mod generate;
+mod inspect;
+mod train;
+
+use crate::args::Command;
+
+/// Runs one subcommand.
+pub fn run(command: Command) -> anyhow::Result<()> {
+    match command {
+        Command::Inspect(a) => inspect::run(a),
+        Command::Convert(a) => convert::run(a),
+        Command::Train(a) => train::run(a),
+        Command::Generate(a) => generate::run(a),
+        Command::Bench(a) => bench::run(a),
+    }
+}
+
+/// The Burn device the `--device` flag names.
+pub fn device_of(arg: crate::args::DeviceArg) -> anyhow::Result<burn::prelude::Device> {
+    use sinmdm::model::device::{DeviceKind, device};
+    let kind = match arg {
+        crate::args::DeviceArg::Cpu => DeviceKind::Flex,
+        crate::args::DeviceArg::Wgpu => DeviceKind::Wgpu,
+        crate::args::DeviceArg::Cuda => DeviceKind::Cuda,
+    };
+    Ok(device(kind)?)
+}

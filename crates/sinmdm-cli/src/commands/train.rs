@@ -1,0 +1,173 @@
+//! `sinmdm train`: clip → training data → trainer → model file, with a progress bar, periodic
+//! checkpoints, Ctrl-C that leaves a resumable checkpoint, and `--resume`.
+
+use crate::args::{Preset, TrainArgs};
+use crate::clip;
+use crate::commands::{convert::parse_fps, device_of};
+use anyhow::{Context, Result, bail};
+use indicatif::{ProgressBar, ProgressStyle};
+use sinmdm::model::train::{RunOutcome, TrainConfig, Trainer};
+use sinmdm::{PrepareOptions, prepare, source_hash};
+use sinmdm_motion::contacts;
+use std::path::PathBuf;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::Instant;
+
+/// The checkpoint written next to a model file.
+pub fn checkpoint_path(output: &std::path::Path) -> PathBuf {
+    let mut name = output.as_os_str().to_owned();
+    name.push(".ckpt");
+    PathBuf::from(name)
+}
+
+/// Runs `sinmdm train`.
+pub fn run(args: TrainArgs) -> Result<()> {
+    let started = Instant::now();
+    let bytes = std::fs::read(&args.clip).with_context(|| format!("reading {}", args.clip.display()))?;
+    let loaded = clip::load(&args.clip, &args.clip_args)?;
+    for w in &loaded.warnings {
+        eprintln!("warning: {w}");
+    }
+    let contact_joints = if args.contact_joints.is_empty() {
+        None
+    } else {
+        Some(contacts::contact_joints_by_name(
+            &loaded.motion.skeleton,
+            &args.contact_joints,
+        )?)
+    };
+    let name = args
+        .clip
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    let data = prepare(
+        &loaded.motion,
+        &loaded.clip,
+        &loaded.conversion,
+        &name,
+        &PrepareOptions {
+            fps: parse_fps(&args.fps)?,
+            contact_joints,
+            contact_speed_mps: args.contact_speed,
+            ..PrepareOptions::default()
+        },
+    )?;
+    let r = &data.meta.resample;
+    eprintln!(
+        "clip: {} frames at {} fps → {} frames at {} fps ({:?}); {} channels; contacts: {}",
+        r.source_frames,
+        r.source_fps,
+        r.target_frames,
+        r.target_fps,
+        r.method,
+        data.features.channels(),
+        data.meta
+            .representation
+            .contacts
+            .joints
+            .iter()
+            .map(|&j| loaded.motion.skeleton.joint(j).name.as_str())
+            .collect::<Vec<_>>()
+            .join(", ")
+    );
+    if data.features.frames() < 8 {
+        bail!(
+            "{}: only {} frames at the model frame rate; at least 8 are needed to train",
+            args.clip.display(),
+            data.features.frames()
+        );
+    }
+
+    let device = device_of(args.device)?;
+    let ckpt = checkpoint_path(&args.output);
+    let mut trainer = if args.resume {
+        if !ckpt.exists() {
+            bail!("--resume: no checkpoint at {}", ckpt.display());
+        }
+        let t = Trainer::resume(&ckpt, &device)?;
+        if t.config().unet.in_channels != data.features.channels() {
+            bail!(
+                "--resume: the checkpoint {} was trained on {} channels, this clip has {}",
+                ckpt.display(),
+                t.config().unet.in_channels,
+                data.features.channels()
+            );
+        }
+        eprintln!("resuming from {} at step {}", ckpt.display(), t.steps_done());
+        t
+    } else {
+        let c = data.features.channels();
+        let mut config = match args.preset {
+            Preset::Paper => TrainConfig::paper(c),
+            Preset::Fast => TrainConfig::fast(c),
+            Preset::Tiny => TrainConfig::tiny(c),
+        };
+        if let Some(w) = args.width {
+            let dropout = config.unet.dropout;
+            config.unet = config.unet.with_width(w);
+            config.unet.dropout = dropout;
+        }
+        if let Some(s) = args.steps {
+            config.steps = s;
+        }
+        if let Some(b) = args.batch {
+            config.batch = b;
+        }
+        if let Some(lr) = args.lr {
+            config.lr = lr;
+        }
+        config.seed = args.seed;
+        config.checkpoint_every = args.checkpoint_every;
+        Trainer::new(config, data.source(Some(source_hash(&bytes))), &device)?
+    };
+    let cfg = trainer.config().clone();
+    eprintln!(
+        "training: width {}, {} parameters, batch {}, {} steps, lr {}",
+        cfg.unet.model_channels,
+        cfg.unet.num_params(),
+        cfg.batch,
+        cfg.steps,
+        cfg.lr
+    );
+
+    let stop = Arc::new(AtomicBool::new(false));
+    {
+        let stop = stop.clone();
+        // A second Ctrl-C while the checkpoint is written is ignored on purpose.
+        let _ = ctrlc::set_handler(move || stop.store(true, Ordering::SeqCst));
+    }
+    let bar = ProgressBar::new(cfg.steps as u64);
+    bar.set_style(
+        ProgressStyle::with_template(
+            "{bar:30} {pos}/{len} steps  {msg}  [{elapsed_precise} elapsed, ETA {eta_precise}]",
+        )
+        .unwrap_or_else(|_| ProgressStyle::default_bar()),
+    );
+    bar.set_position(trainer.steps_done() as u64);
+    let outcome = trainer.run(&data.features, Some(&ckpt), &stop, &mut |p| {
+        bar.set_position(p.step as u64);
+        bar.set_message(format!("loss {:.5}  {:.2} steps/s", p.loss, p.steps_per_sec));
+    })?;
+    bar.finish_and_clear();
+    match outcome {
+        RunOutcome::Stopped => {
+            eprintln!(
+                "stopped at step {}; checkpoint {} (continue with --resume)",
+                trainer.steps_done(),
+                ckpt.display()
+            );
+            return Ok(());
+        }
+        RunOutcome::Finished => {}
+    }
+    trainer.save_model(&args.output)?;
+    eprintln!(
+        "wrote {} ({} steps) in {:.1} s",
+        args.output.display(),
+        trainer.steps_done(),
+        started.elapsed().as_secs_f64()
+    );
+    Ok(())
+}

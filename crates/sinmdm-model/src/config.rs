@@ -1,0 +1,167 @@
+//! Hyper-parameters of the QnA-UNet (MODEL.md §2.1). [`UNetConfig::paper`] is the paper's network;
+//! [`UNetConfig::with_width`] gives narrower/wider variants (tiny ones for tests).
+
+use burn::prelude::Device;
+use serde::{Deserialize, Serialize};
+
+use crate::error::{Error, Result};
+use crate::qna::WINDOW;
+use crate::unet::UNet;
+
+/// The network's shape. All widths are channel counts; the network is fully convolutional in
+/// time, so no frame count appears here.
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+pub struct UNetConfig {
+    /// Motion channels C (174 for the Mixamo layout).
+    pub in_channels: usize,
+    /// Hidden width (256 in the paper).
+    pub model_channels: usize,
+    /// QnA heads (4 in the paper).
+    pub num_heads: usize,
+    /// Channels per QnA head (64 in the paper); `num_heads · head_dim = model_channels`.
+    pub head_dim: usize,
+    /// Width of the timestep embedding (4 × model_channels).
+    pub time_embed_dim: usize,
+    /// ResBlock dropout probability during training (0.5).
+    pub dropout: f64,
+    /// GroupNorm groups (32).
+    pub groups: usize,
+}
+
+impl UNetConfig {
+    /// The paper's network for `in_channels` motion channels (5,262,546 parameters at C = 174).
+    pub fn paper(in_channels: usize) -> Self {
+        Self {
+            in_channels,
+            model_channels: 256,
+            num_heads: 4,
+            head_dim: 64,
+            time_embed_dim: 1024,
+            dropout: 0.5,
+            groups: 32,
+        }
+    }
+
+    /// The same network at hidden width `model_channels`: head_dim stays 64, so heads =
+    /// width / 64 (widths below 64 get one head of the full width); time_embed = 4·width;
+    /// groups stay 32, so the width must be a multiple of 32 (checked by [`Self::validate`]).
+    pub fn with_width(self, model_channels: usize) -> Self {
+        let (num_heads, head_dim) = if model_channels >= 64 {
+            (model_channels / 64, 64)
+        } else {
+            (1, model_channels)
+        };
+        Self {
+            model_channels,
+            num_heads,
+            head_dim,
+            time_embed_dim: 4 * model_channels,
+            ..self
+        }
+    }
+
+    /// Checks that the settings describe a buildable network.
+    pub fn validate(&self) -> Result<()> {
+        let fail = |msg: String| Err(Error::Config(msg));
+        if self.in_channels == 0 {
+            return fail("in_channels must be at least 1".into());
+        }
+        if self.model_channels == 0 || !self.model_channels.is_multiple_of(2) {
+            return fail(format!(
+                "model_channels must be even and positive, got {}",
+                self.model_channels
+            ));
+        }
+        if self.groups == 0 || !self.model_channels.is_multiple_of(self.groups) {
+            return fail(format!(
+                "model_channels {} is not a multiple of groups {}",
+                self.model_channels, self.groups
+            ));
+        }
+        if self.num_heads == 0 || self.num_heads * self.head_dim != self.model_channels {
+            return fail(format!(
+                "num_heads {} × head_dim {} must equal model_channels {}",
+                self.num_heads, self.head_dim, self.model_channels
+            ));
+        }
+        if self.time_embed_dim == 0 {
+            return fail("time_embed_dim must be at least 1".into());
+        }
+        if !self.dropout.is_finite() || !(0.0..1.0).contains(&self.dropout) {
+            return fail(format!("dropout must lie in [0, 1), got {}", self.dropout));
+        }
+        Ok(())
+    }
+
+    /// Builds a freshly initialised network (MODEL.md §2.6) on `device`. Its output is exactly 0.
+    pub fn init(&self, device: &Device) -> Result<UNet> {
+        self.validate()?;
+        Ok(UNet::new(self.clone(), device))
+    }
+
+    /// The parameter count, from the formulas of MODEL.md §2.7
+    /// (P(C) = 4,995,108 + 1,537·C for the paper's widths).
+    pub fn num_params(&self) -> usize {
+        let (c, w, e, h) = (
+            self.in_channels,
+            self.model_channels,
+            self.time_embed_dim,
+            self.num_heads,
+        );
+        let conv = |cin: usize, cout: usize, k: usize| cin * cout * k + cout;
+        let gn = |ch: usize| 2 * ch;
+        let time_embed = conv(w, e, 1) + conv(e, e, 1);
+        let resblock = |cin: usize| {
+            gn(cin)
+                + conv(cin, w, 3)
+                + conv(e, 2 * w, 1)
+                + gn(w)
+                + conv(w, w, 3)
+                + if cin != w { conv(cin, w, 1) } else { 0 }
+        };
+        let qna = gn(w) + w + w * w + w + h * WINDOW + 2 * conv(w, w, 1);
+        time_embed
+            + conv(c, w, 3)
+            + resblock(w)
+            + resblock(w)
+            + resblock(2 * w)
+            + 3 * qna
+            + gn(w)
+            + conv(w, c, 3)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn paper_param_count() {
+        assert_eq!(UNetConfig::paper(174).num_params(), 5_262_546);
+        assert_eq!(UNetConfig::paper(189).num_params(), 5_285_601);
+        for c in [1, 174, 263] {
+            assert_eq!(UNetConfig::paper(c).num_params(), 4_995_108 + 1537 * c);
+        }
+    }
+
+    #[test]
+    fn with_width_and_validate() {
+        let cfg = UNetConfig::paper(12).with_width(128);
+        assert_eq!(
+            (cfg.num_heads, cfg.head_dim, cfg.time_embed_dim),
+            (2, 64, 512)
+        );
+        assert!(cfg.validate().is_ok());
+        let tiny = UNetConfig::paper(12).with_width(32);
+        assert_eq!((tiny.num_heads, tiny.head_dim), (1, 32));
+        assert!(tiny.validate().is_ok());
+        assert!(UNetConfig::paper(12).with_width(48).validate().is_err());
+        let mut bad = UNetConfig::paper(12);
+        bad.dropout = 1.0;
+        assert!(matches!(bad.validate(), Err(Error::Config(_))));
+        assert_eq!(
+            UNetConfig::paper(174),
+            UNetConfig::paper(174).with_width(256)
+        );
+    }
+}

@@ -1,0 +1,393 @@
+//! Sampling (MODEL.md §3, §5): the reverse-diffusion loop over a [`Schedule`], from N(0, I) to a
+//! batch of motions `[N, C, F]`, with the application hooks (A) keep-mask x̂0 blend and (B) ILVR.
+//!
+//! Conventions:
+//! * The loop state lives on the host in f32; only the network forward runs on the device (in
+//!   chunks of at most `max_batch` items). All noise comes from a seeded ChaCha8 stream drawn in a
+//!   fixed order (initial x, then per step z, then ILVR's ε′), so a seed reproduces a result bit
+//!   for bit across runs, chunk sizes and — up to the network's own arithmetic — devices.
+//! * Step indices `i` count down `len−1 … 0` in the (possibly respaced) schedule; the network and
+//!   ILVR's `i > 20` rule see the original timestep `schedule.timestep(i)`.
+//! * The model runs in inference mode (`model.valid()`: no autodiff, dropout off).
+
+pub mod ddpm;
+pub mod hooks;
+pub mod respaced;
+
+use burn::prelude::*;
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, StandardNormal};
+
+use crate::error::{Error, Result};
+use crate::features::FeatureBatch;
+use crate::schedule::Schedule;
+use crate::unet::UNet;
+pub use hooks::{Ilvr, KeepMask};
+
+/// Default number of items per network forward.
+pub const DEFAULT_MAX_BATCH: usize = 16;
+
+/// Which reverse process to run.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum SamplerKind {
+    /// Ancestral DDPM over every step of the schedule (1000 for the paper; the default).
+    Ddpm,
+    /// DDIM with η = 0 over `steps` evenly spaced timesteps (deterministic after the initial noise).
+    Ddim {
+        /// Number of steps K (1..=1000).
+        steps: usize,
+    },
+    /// Ancestral DDPM over a schedule respaced to `steps` evenly spaced timesteps.
+    RespacedDdpm {
+        /// Number of steps K (1..=1000).
+        steps: usize,
+    },
+}
+
+/// The optional per-step hooks of the applications.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct SampleHooks {
+    /// (A) keep-mask inpainting: its `[C, F]` must equal the sampled shape.
+    pub keep: Option<KeepMask>,
+    /// (B) ILVR: its reference `[C, F]` must equal the sampled shape.
+    pub ilvr: Option<Ilvr>,
+}
+
+/// What to sample.
+#[derive(Clone, Debug, PartialEq)]
+pub struct SampleOptions {
+    /// Number of motions N.
+    pub n: usize,
+    /// Frames per motion F (any F ≥ 1; ILVR needs F even).
+    pub frames: usize,
+    /// The reverse process.
+    pub sampler: SamplerKind,
+    /// Seed of the noise stream.
+    pub seed: u64,
+    /// Application hooks.
+    pub hooks: SampleHooks,
+    /// Most items per network forward (memory bound); results do not depend on it.
+    pub max_batch: usize,
+}
+
+impl SampleOptions {
+    /// `n` motions of `frames` frames with the default 1000-step DDPM, no hooks.
+    pub fn new(n: usize, frames: usize, seed: u64) -> Self {
+        Self {
+            n,
+            frames,
+            sampler: SamplerKind::Ddpm,
+            seed,
+            hooks: SampleHooks::default(),
+            max_batch: DEFAULT_MAX_BATCH,
+        }
+    }
+
+    /// The same options with another sampler.
+    pub fn with_sampler(mut self, sampler: SamplerKind) -> Self {
+        self.sampler = sampler;
+        self
+    }
+
+    /// The same options with hooks.
+    pub fn with_hooks(mut self, hooks: SampleHooks) -> Self {
+        self.hooks = hooks;
+        self
+    }
+}
+
+/// Anything that predicts x0 from a noisy batch: the network, or a stand-in in tests.
+pub trait Denoiser {
+    /// Number of channels C of the motions it denoises.
+    fn channels(&self) -> usize;
+    /// The predicted x̂0 `[N, C, F]` for `x` `[N, C, F]` at original timestep `timestep`.
+    fn predict_x0(&self, x: &FeatureBatch, timestep: usize) -> Result<FeatureBatch>;
+}
+
+/// The network as a [`Denoiser`]: inference mode, on its (non-autodiff) device, in chunks.
+pub struct NetworkDenoiser {
+    model: UNet,
+    device: Device,
+    max_batch: usize,
+}
+
+impl NetworkDenoiser {
+    /// Wraps `model` (any device; it is switched to inference mode) running on `device`.
+    pub fn new(model: &UNet, device: &Device, max_batch: usize) -> Self {
+        let device = device.clone().without_autodiff();
+        Self {
+            model: model.valid().to_device(&device),
+            device,
+            max_batch: max_batch.max(1),
+        }
+    }
+}
+
+impl Denoiser for NetworkDenoiser {
+    fn channels(&self) -> usize {
+        self.model.config().in_channels
+    }
+
+    fn predict_x0(&self, x: &FeatureBatch, timestep: usize) -> Result<FeatureBatch> {
+        let (c, f) = (x.channels(), x.frames());
+        let mut out = Vec::with_capacity(x.data().len());
+        let mut start = 0;
+        while start < x.len() {
+            let m = self.max_batch.min(x.len() - start);
+            let chunk = x.data()[start * c * f..(start + m) * c * f].to_vec();
+            let xt = Tensor::<3>::from_data(TensorData::new(chunk, [m, c, f]), &self.device);
+            let t = Tensor::<1, Int>::from_data(
+                TensorData::new(vec![timestep as i64; m], [m]),
+                &self.device,
+            );
+            let y = FeatureBatch::from_tensor(self.model.forward(xt, t))?;
+            out.extend_from_slice(y.data());
+            start += m;
+        }
+        FeatureBatch::new(x.len(), c, f, out)
+    }
+}
+
+/// Samples with the network `model` (see [`sample_with`]). `device` is where the network runs.
+pub fn sample(
+    model: &UNet,
+    schedule: &Schedule,
+    opts: &SampleOptions,
+    device: &Device,
+    progress: &mut dyn FnMut(usize, usize),
+) -> Result<FeatureBatch> {
+    let denoiser = NetworkDenoiser::new(model, device, opts.max_batch);
+    sample_with(&denoiser, schedule, opts, progress)
+}
+
+/// Which step rule the loop applies.
+#[derive(Clone, Copy)]
+enum Rule {
+    Ancestral,
+    Ddim,
+}
+
+fn normals(rng: &mut ChaCha8Rng, n: usize) -> Vec<f32> {
+    (0..n).map(|_| StandardNormal.sample(rng)).collect()
+}
+
+fn check_shape(what: &str, c: usize, f: usize, channels: usize, frames: usize) -> Result<()> {
+    if c != channels || f != frames {
+        return Err(Error::Invalid(format!(
+            "{what} is {c}×{f}, but {channels}×{frames} motions are being sampled"
+        )));
+    }
+    Ok(())
+}
+
+/// The reverse-diffusion loop with any [`Denoiser`]. `progress(done, total)` is called after each
+/// step. Returns the N sampled motions `[N, C, F]`.
+pub fn sample_with(
+    denoiser: &dyn Denoiser,
+    schedule: &Schedule,
+    opts: &SampleOptions,
+    progress: &mut dyn FnMut(usize, usize),
+) -> Result<FeatureBatch> {
+    let channels = denoiser.channels();
+    if opts.n == 0 || opts.frames == 0 {
+        return Err(Error::Invalid(format!(
+            "cannot sample {} motions of {} frames",
+            opts.n, opts.frames
+        )));
+    }
+    if let Some(k) = &opts.hooks.keep {
+        let m = k.mask();
+        check_shape(
+            "the keep-mask",
+            m.channels(),
+            m.frames(),
+            channels,
+            opts.frames,
+        )?;
+    }
+    if let Some(il) = &opts.hooks.ilvr {
+        let r = il.reference();
+        check_shape(
+            "the ILVR reference",
+            r.channels(),
+            r.frames(),
+            channels,
+            opts.frames,
+        )?;
+    }
+    let (sched, rule) = match opts.sampler {
+        SamplerKind::Ddpm => (schedule.clone(), Rule::Ancestral),
+        SamplerKind::Ddim { steps } => (respaced::respaced_schedule(schedule, steps)?, Rule::Ddim),
+        SamplerKind::RespacedDdpm { steps } => (
+            respaced::respaced_schedule(schedule, steps)?,
+            Rule::Ancestral,
+        ),
+    };
+
+    let len = opts.n * channels * opts.frames;
+    let mut rng = ChaCha8Rng::seed_from_u64(opts.seed);
+    let mut x = normals(&mut rng, len);
+    let total = sched.len();
+    for (done, i) in (0..total).rev().enumerate() {
+        let coef = sched.coefficients(i);
+        let batch = FeatureBatch::new(opts.n, channels, opts.frames, x)?;
+        let x0_hat = denoiser.predict_x0(&batch, coef.timestep)?;
+        x = batch.into_data();
+        let mut x0_hat = x0_hat.into_data();
+        if x0_hat.len() != len {
+            return Err(Error::Invalid(format!(
+                "the denoiser returned {} values for a batch of {len}",
+                x0_hat.len()
+            )));
+        }
+        if let Some(keep) = &opts.hooks.keep {
+            keep.apply(&mut x0_hat);
+        }
+        match rule {
+            Rule::Ancestral => {
+                let z = if i > 0 {
+                    normals(&mut rng, len)
+                } else {
+                    Vec::new()
+                };
+                ddpm::step(&coef, &x0_hat, &mut x, &z);
+            }
+            Rule::Ddim => respaced::ddim_step(&coef, &x0_hat, &mut x),
+        }
+        if let Some(ilvr) = &opts.hooks.ilvr
+            && ilvr.guides(coef.timestep)
+        {
+            let eps = normals(&mut rng, len);
+            ilvr.apply(
+                &mut x,
+                coef.sqrt_alphas_cumprod,
+                coef.sqrt_one_minus_alphas_cumprod,
+                &eps,
+            );
+        }
+        progress(done + 1, total);
+    }
+    FeatureBatch::new(opts.n, channels, opts.frames, x)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::features::Features;
+    use std::cell::RefCell;
+
+    /// Returns a fixed x̂0 whatever the input, and records the timesteps it was called with.
+    struct Fixed {
+        x0: Features,
+        calls: RefCell<Vec<usize>>,
+    }
+
+    impl Denoiser for Fixed {
+        fn channels(&self) -> usize {
+            self.x0.channels()
+        }
+        fn predict_x0(&self, x: &FeatureBatch, timestep: usize) -> Result<FeatureBatch> {
+            self.calls.borrow_mut().push(timestep);
+            let data = self.x0.data().repeat(x.len());
+            FeatureBatch::new(x.len(), x.channels(), x.frames(), data)
+        }
+    }
+
+    fn fixed(c: usize, f: usize) -> Fixed {
+        let data = (0..c * f).map(|k| (k as f32 * 0.13).sin()).collect();
+        Fixed {
+            x0: Features::new(c, f, data).unwrap(),
+            calls: RefCell::new(Vec::new()),
+        }
+    }
+
+    #[test]
+    fn every_sampler_ends_on_the_predicted_x0() {
+        // Whatever the noise, the final step (i = 0) returns x̂0 itself (§7 item 6).
+        let d = fixed(3, 8);
+        let s = Schedule::paper();
+        for kind in [
+            SamplerKind::Ddim { steps: 10 },
+            SamplerKind::RespacedDdpm { steps: 10 },
+            SamplerKind::Ddpm,
+        ] {
+            d.calls.borrow_mut().clear();
+            let opts = SampleOptions::new(2, 8, 7).with_sampler(kind);
+            let mut seen = 0;
+            let out = sample_with(&d, &s, &opts, &mut |done, total| {
+                seen = done;
+                assert!(done <= total);
+            })
+            .unwrap();
+            assert_eq!(out.item_data(0), d.x0.data(), "{kind:?}");
+            assert_eq!(out.item_data(1), d.x0.data(), "{kind:?}");
+            let calls = d.calls.borrow();
+            assert_eq!(calls.len(), seen);
+            assert_eq!(*calls.last().unwrap(), 0);
+            assert_eq!(calls[0], 999);
+        }
+    }
+
+    #[test]
+    fn full_keep_mask_returns_the_reference_exactly() {
+        let d = fixed(2, 6);
+        let y = Features::new(2, 6, (0..12).map(|k| k as f32 - 4.5).collect()).unwrap();
+        let k = Features::new(2, 6, vec![1.0; 12]).unwrap();
+        let hooks = SampleHooks {
+            keep: Some(KeepMask::new(k, y.clone()).unwrap()),
+            ilvr: None,
+        };
+        for kind in [SamplerKind::Ddpm, SamplerKind::Ddim { steps: 20 }] {
+            let opts = SampleOptions::new(3, 6, 1)
+                .with_sampler(kind)
+                .with_hooks(hooks.clone());
+            let out = sample_with(&d, &Schedule::paper(), &opts, &mut |_, _| {}).unwrap();
+            for i in 0..3 {
+                assert_eq!(out.item_data(i), y.data(), "{kind:?}");
+            }
+        }
+    }
+
+    /// Echoes its input as x̂0, so the noise stays visible in the result.
+    struct Echo;
+
+    impl Denoiser for Echo {
+        fn channels(&self) -> usize {
+            2
+        }
+        fn predict_x0(&self, x: &FeatureBatch, _t: usize) -> Result<FeatureBatch> {
+            Ok(x.clone())
+        }
+    }
+
+    #[test]
+    fn seeds_reproduce_and_differ() {
+        let s = Schedule::paper();
+        let opts = SampleOptions::new(2, 4, 3).with_sampler(SamplerKind::RespacedDdpm { steps: 5 });
+        let a = sample_with(&Echo, &s, &opts, &mut |_, _| {}).unwrap();
+        let b = sample_with(&Echo, &s, &opts, &mut |_, _| {}).unwrap();
+        assert_eq!(a, b);
+        let other = SampleOptions { seed: 4, ..opts };
+        let c = sample_with(&Echo, &s, &other, &mut |_, _| {}).unwrap();
+        assert_ne!(a, c);
+    }
+
+    #[test]
+    fn ilvr_guides_only_above_step_20_and_checks_shapes() {
+        let d = fixed(2, 8);
+        let y = Features::new(2, 8, vec![0.5; 16]).unwrap();
+        let hooks = SampleHooks {
+            keep: None,
+            ilvr: Some(Ilvr::new(y).unwrap()),
+        };
+        let opts = SampleOptions::new(1, 8, 5)
+            .with_sampler(SamplerKind::RespacedDdpm { steps: 50 })
+            .with_hooks(hooks.clone());
+        // The last step returns x̂0 (ILVR is off there), whatever happened before.
+        let out = sample_with(&d, &Schedule::paper(), &opts, &mut |_, _| {}).unwrap();
+        assert_eq!(out.item_data(0), d.x0.data());
+        let bad = SampleOptions::new(1, 6, 5).with_hooks(hooks);
+        assert!(sample_with(&d, &Schedule::paper(), &bad, &mut |_, _| {}).is_err());
+    }
+}

@@ -1,0 +1,523 @@
+//! Training (MODEL.md §4): the whole clip repeated to a batch of B copies, one augmentation
+//! factor r ~ U(0.75, 1.25) per step (bicubic temporal resize to `w = 4·⌊round(F·r)/4⌋`),
+//! independent t_b ~ U{0…999} and ε_b per item, loss `mean((x0 − f_θ(x_t, t))²)`, AdamW
+//! (β = (0.9, 0.999), eps 1e-8, weight decay 0), learning rate `lr·γ^s` at step s (ExponentialLR
+//! stepped after every optimizer step).
+//!
+//! Reproducibility: every random draw of a step comes from one ChaCha8 stream, in this order: r
+//! (if augmenting), the B timesteps, the B·C·w noise values, then a 64-bit seed for the backend
+//! RNG that drives dropout. A checkpoint stores weights, optimizer moments, step and that stream's
+//! state, so a resumed run continues with the same losses as an uninterrupted one. The backend
+//! RNG is process-global on CPU: concurrent users of it in the same process break that guarantee.
+//!
+//! Checkpoints use the model-file format with kind `checkpoint` (see [`crate::model_file`]).
+
+use std::path::Path;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+
+use burn::module::{Module, ModuleVisitor, Param};
+use burn::optim::{AdamWConfig, GradientsParams, ModuleOptimizer};
+use burn::prelude::*;
+use burn::tensor::Bytes;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, StandardNormal};
+use serde::{Deserialize, Serialize};
+
+use crate::config::UNetConfig;
+use crate::error::{Error, Result};
+use crate::features::Features;
+use crate::model_file::{
+    FileKind, Header, ModelFile, ModelSource, OPTIMIZER_TENSOR, RawFile, write_file,
+};
+use crate::resize::{augment_width, resize_bicubic};
+use crate::schedule::{DIFFUSION_STEPS, Schedule};
+use crate::unet::UNet;
+
+/// Range of the per-step augmentation factor r.
+pub const AUGMENT_RANGE: std::ops::Range<f64> = 0.75..1.25;
+
+/// A training recipe.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct TrainConfig {
+    /// The network to train.
+    pub unet: UNetConfig,
+    /// Optimizer steps.
+    pub steps: usize,
+    /// Copies of the clip per batch.
+    pub batch: usize,
+    /// Initial learning rate.
+    pub lr: f64,
+    /// ExponentialLR factor per step (`None` = constant lr).
+    pub lr_gamma: Option<f64>,
+    /// Random temporal resize per step.
+    pub augment: bool,
+    /// Seed of the training RNG (and of the network initialisation).
+    pub seed: u64,
+    /// Write a checkpoint every this many steps (0 = only at the end or when stopped).
+    pub checkpoint_every: usize,
+    /// Weight of the smoothness loss (MODEL.md §4.3); only 0 is supported so far.
+    pub smooth_weight: f64,
+}
+
+impl TrainConfig {
+    /// The paper's recipe (MODEL.md §4.1): width 256, batch 64, 60,000 steps, lr 1e-4 with
+    /// γ = 0.99998, dropout 0.5, augmentation on, seed 10.
+    pub fn paper(channels: usize) -> Self {
+        Self {
+            unet: UNetConfig::paper(channels),
+            steps: 60_000,
+            batch: 64,
+            lr: 1e-4,
+            lr_gamma: Some(0.99998),
+            augment: true,
+            seed: 10,
+            checkpoint_every: 5_000,
+            smooth_weight: 0.0,
+        }
+    }
+
+    /// A tiny recipe that learns a short clip in seconds (tests, smoke runs): width 64 (one
+    /// 64-wide head), no dropout, batch 4, 500 steps, lr 2e-3 constant.
+    pub fn tiny(channels: usize) -> Self {
+        let mut unet = UNetConfig::paper(channels).with_width(64);
+        unet.dropout = 0.0;
+        Self {
+            unet,
+            steps: 500,
+            batch: 4,
+            lr: 2e-3,
+            lr_gamma: None,
+            augment: true,
+            seed: 10,
+            checkpoint_every: 0,
+            smooth_weight: 0.0,
+        }
+    }
+
+    /// A faster-than-paper recipe (placeholder values, to be tuned): width 128, batch 16,
+    /// 3,000 steps, lr 2e-4 constant, dropout 0.5.
+    pub fn fast(channels: usize) -> Self {
+        Self {
+            unet: UNetConfig::paper(channels).with_width(128),
+            steps: 3_000,
+            batch: 16,
+            lr: 2e-4,
+            lr_gamma: None,
+            augment: true,
+            seed: 10,
+            checkpoint_every: 500,
+            smooth_weight: 0.0,
+        }
+    }
+
+    /// Checks the recipe.
+    pub fn validate(&self) -> Result<()> {
+        self.unet.validate()?;
+        if self.batch == 0 {
+            return Err(Error::Config("batch must be at least 1".into()));
+        }
+        if !(self.lr.is_finite() && self.lr > 0.0) {
+            return Err(Error::Config(format!(
+                "lr must be positive, got {}",
+                self.lr
+            )));
+        }
+        if let Some(g) = self.lr_gamma
+            && !(g.is_finite() && g > 0.0 && g <= 1.0)
+        {
+            return Err(Error::Config(format!(
+                "lr_gamma must lie in (0, 1], got {g}"
+            )));
+        }
+        if !self.smooth_weight.is_finite() || self.smooth_weight < 0.0 {
+            return Err(Error::Config(format!(
+                "smooth_weight must be ≥ 0, got {}",
+                self.smooth_weight
+            )));
+        }
+        if self.smooth_weight > 0.0 {
+            return Err(Error::Unsupported(
+                "the smoothness loss (smooth_weight > 0, MODEL.md §4.3) is not implemented; \
+                 use smooth_weight = 0"
+                    .into(),
+            ));
+        }
+        Ok(())
+    }
+
+    /// The learning rate used by optimizer step `step` (0-based): `lr·γ^step`.
+    pub fn lr_at(&self, step: usize) -> f64 {
+        match self.lr_gamma {
+            Some(g) => self.lr * g.powf(step as f64),
+            None => self.lr,
+        }
+    }
+}
+
+/// The reference's optimizer: AdamW with β = (0.9, 0.999), eps 1e-8, no weight decay.
+fn optimizer() -> ModuleOptimizer {
+    AdamWConfig::new()
+        .with_beta_1(0.9)
+        .with_beta_2(0.999)
+        .with_epsilon(1e-8)
+        .with_weight_decay(0.0)
+        .init()
+}
+
+/// Forces the lazy initialisation of every parameter (so the weights are drawn right after the
+/// backend RNG was seeded, not at the first forward).
+struct Materialize;
+
+impl ModuleVisitor for Materialize {
+    fn visit_float<const D: usize>(&mut self, param: &Param<Tensor<D>>) {
+        let _ = param.val();
+    }
+}
+
+/// Per-item loss `mean_{c,f} (x0 − pred)²`, `[B]` (the reference's `mean_flat`).
+pub fn loss_per_item(x0: Tensor<3>, pred: Tensor<3>) -> Tensor<1> {
+    let [b, c, f] = x0.dims();
+    (x0 - pred)
+        .square()
+        .reshape([b, c * f])
+        .mean_dim(1)
+        .reshape([b])
+}
+
+/// The trainer state of a checkpoint (besides weights and optimizer).
+#[derive(Clone, Debug, Serialize, Deserialize)]
+struct CheckpointState {
+    step: usize,
+    rng: ChaCha8Rng,
+}
+
+/// Progress of a running [`Trainer::run`], reported after every step.
+#[derive(Clone, Debug, PartialEq)]
+pub struct TrainProgress {
+    /// Steps done so far (over the whole training, resumed runs included).
+    pub step: usize,
+    /// Total steps of the recipe.
+    pub total: usize,
+    /// This step's loss.
+    pub loss: f32,
+    /// The learning rate this step used.
+    pub lr: f64,
+    /// Steps per second since this `run` call started.
+    pub steps_per_sec: f64,
+    /// Estimated time to finish at that rate.
+    pub eta: Duration,
+    /// Whether a checkpoint was written after this step.
+    pub checkpointed: bool,
+}
+
+/// How [`Trainer::run`] ended.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum RunOutcome {
+    /// All steps of the recipe are done.
+    Finished,
+    /// The stop flag was raised; the state was checkpointed if a path was given.
+    Stopped,
+}
+
+/// Owns the network on an autodiff device, the optimizer, the step counter and the RNG.
+pub struct Trainer {
+    config: TrainConfig,
+    source: ModelSource,
+    model: UNet,
+    optim: ModuleOptimizer,
+    step: usize,
+    rng: ChaCha8Rng,
+    device: Device,
+    schedule: Schedule,
+}
+
+fn normals(rng: &mut ChaCha8Rng, n: usize) -> Vec<f32> {
+    (0..n).map(|_| StandardNormal.sample(rng)).collect()
+}
+
+impl Trainer {
+    /// A fresh trainer: the network is initialised on `device` (made autodiff) with the backend
+    /// RNG seeded from `config.seed`. `source` describes the training data for the files written.
+    pub fn new(config: TrainConfig, source: ModelSource, device: &Device) -> Result<Self> {
+        config.validate()?;
+        let device = if device.is_autodiff() {
+            device.clone()
+        } else {
+            device.clone().autodiff()
+        };
+        device.seed(config.seed);
+        let model = config.unet.init(&device)?;
+        model.visit(&mut Materialize);
+        Ok(Self {
+            rng: ChaCha8Rng::seed_from_u64(config.seed),
+            config,
+            source,
+            model,
+            optim: optimizer(),
+            step: 0,
+            device,
+            schedule: Schedule::paper(),
+        })
+    }
+
+    /// The recipe.
+    pub fn config(&self) -> &TrainConfig {
+        &self.config
+    }
+
+    /// The training data's description.
+    pub fn source(&self) -> &ModelSource {
+        &self.source
+    }
+
+    /// Optimizer steps done.
+    pub fn steps_done(&self) -> usize {
+        self.step
+    }
+
+    /// The network being trained (autodiff device, training mode).
+    pub fn model(&self) -> &UNet {
+        &self.model
+    }
+
+    /// A copy of the network for inference (no autodiff, dropout off).
+    pub fn inference_model(&self) -> UNet {
+        self.model.valid()
+    }
+
+    /// The description of the current weights.
+    pub fn model_file(&self) -> ModelFile {
+        ModelFile {
+            unet: self.config.unet.clone(),
+            train: Some(self.config.clone()),
+            steps_trained: self.step,
+            source: self.source.clone(),
+        }
+    }
+
+    /// One optimizer step on the clip `data` `[C, F]`. Returns the step's loss.
+    pub fn step(&mut self, data: &Features) -> Result<f32> {
+        let c = self.config.unet.in_channels;
+        if data.channels() != c {
+            return Err(Error::Invalid(format!(
+                "the clip has {} channels, the network {c}",
+                data.channels()
+            )));
+        }
+        let x0 = if self.config.augment {
+            let r = self.rng.random_range(AUGMENT_RANGE);
+            let w = augment_width(data.frames(), r);
+            resize_bicubic(data, w)?
+        } else {
+            data.clone()
+        };
+        let (b, w) = (self.config.batch, x0.frames());
+        let steps: Vec<usize> = (0..b)
+            .map(|_| self.rng.random_range(0..DIFFUSION_STEPS))
+            .collect();
+        let noise = normals(&mut self.rng, b * c * w);
+        let backend_seed: u64 = self.rng.random();
+        self.device.seed(backend_seed);
+
+        let x0 = Tensor::<3>::from_data(TensorData::new(x0.into_data(), [1, c, w]), &self.device)
+            .repeat_dim(0, b);
+        let noise = Tensor::<3>::from_data(TensorData::new(noise, [b, c, w]), &self.device);
+        let x_t = self.schedule.q_sample(x0.clone(), &steps, noise)?;
+        let t = Tensor::<1, Int>::from_data(
+            TensorData::new(steps.iter().map(|&s| s as i64).collect::<Vec<_>>(), [b]),
+            &self.device,
+        );
+        let pred = self.model.forward(x_t, t);
+        let loss = loss_per_item(x0, pred).mean();
+        let value = loss.clone().into_scalar::<f32>();
+        if !value.is_finite() {
+            return Err(Error::Invalid(format!(
+                "the training loss diverged at step {} ({value})",
+                self.step
+            )));
+        }
+        let grads = GradientsParams::from_grads(loss.backward(), &self.model);
+        let lr = self.config.lr_at(self.step);
+        self.model = self.optim.step(lr, self.model.clone(), grads);
+        self.step += 1;
+        Ok(value)
+    }
+
+    /// Trains until the recipe's step count or until `stop` is raised (checked before each step).
+    /// With a `checkpoint` path, a checkpoint is written every `checkpoint_every` steps, at the
+    /// end and when stopped.
+    pub fn run(
+        &mut self,
+        data: &Features,
+        checkpoint: Option<&Path>,
+        stop: &AtomicBool,
+        progress: &mut dyn FnMut(&TrainProgress),
+    ) -> Result<RunOutcome> {
+        let start = Instant::now();
+        let first = self.step;
+        while self.step < self.config.steps {
+            if stop.load(Ordering::Relaxed) {
+                if let Some(p) = checkpoint {
+                    self.save_checkpoint(p)?;
+                }
+                return Ok(RunOutcome::Stopped);
+            }
+            let lr = self.config.lr_at(self.step);
+            let loss = self.step(data)?;
+            let every = self.config.checkpoint_every;
+            let due = self.step == self.config.steps || (every > 0 && self.step.is_multiple_of(every));
+            let checkpointed = match checkpoint {
+                Some(p) if due => {
+                    self.save_checkpoint(p)?;
+                    true
+                }
+                _ => false,
+            };
+            let elapsed = start.elapsed().as_secs_f64().max(1e-9);
+            let rate = (self.step - first) as f64 / elapsed;
+            let left = (self.config.steps - self.step) as f64;
+            progress(&TrainProgress {
+                step: self.step,
+                total: self.config.steps,
+                loss,
+                lr,
+                steps_per_sec: rate,
+                eta: Duration::from_secs_f64(if rate > 0.0 { left / rate } else { 0.0 }),
+                checkpointed,
+            });
+        }
+        Ok(RunOutcome::Finished)
+    }
+
+    /// Writes the current weights as a model file (atomically).
+    pub fn save_model(&self, path: &Path) -> Result<()> {
+        self.model_file().save(&self.inference_model(), path)
+    }
+
+    /// Writes a resumable checkpoint (weights, optimizer, step, RNG, recipe) atomically.
+    pub fn save_checkpoint(&self, path: &Path) -> Result<()> {
+        let state = CheckpointState {
+            step: self.step,
+            rng: self.rng.clone(),
+        };
+        let mut header = Header::new(FileKind::Checkpoint, self.model_file());
+        header.checkpoint = Some(
+            serde_json::to_value(&state)
+                .map_err(|e| Error::Invalid(format!("cannot serialize the trainer state: {e}")))?,
+        );
+        let optim = self.optim.into_bytes().map_err(|e| Error::Corrupt {
+            path: path.to_path_buf(),
+            reason: format!("cannot serialize the optimizer state: {e}"),
+        })?;
+        write_file(
+            path,
+            &header,
+            &self.model,
+            vec![(OPTIMIZER_TENSOR.to_string(), optim.to_vec())],
+        )
+    }
+
+    /// Restores a trainer from a checkpoint written by [`Trainer::save_checkpoint`], on `device`.
+    pub fn resume(path: &Path, device: &Device) -> Result<Self> {
+        let raw = RawFile::read(path)?;
+        let corrupt = |reason: &str| Error::Corrupt {
+            path: path.to_path_buf(),
+            reason: reason.into(),
+        };
+        if raw.header.kind != FileKind::Checkpoint {
+            return Err(Error::Invalid(format!(
+                "{} is a finished model file, not a training checkpoint",
+                path.display()
+            )));
+        }
+        let config = raw
+            .header
+            .model
+            .train
+            .clone()
+            .ok_or_else(|| corrupt("the checkpoint has no training recipe"))?;
+        config.validate()?;
+        let state: CheckpointState = raw
+            .header
+            .checkpoint
+            .clone()
+            .ok_or_else(|| corrupt("the checkpoint has no trainer state"))
+            .and_then(|v| {
+                serde_json::from_value(v)
+                    .map_err(|e| corrupt(&format!("malformed trainer state: {e}")))
+            })?;
+        let device = if device.is_autodiff() {
+            device.clone()
+        } else {
+            device.clone().autodiff()
+        };
+        let model = raw.load_model(&device, true)?;
+        let blob = raw
+            .blob(OPTIMIZER_TENSOR)?
+            .ok_or_else(|| corrupt("the optimizer state is missing"))?;
+        let optim = optimizer()
+            .from_bytes(Bytes::from_bytes_vec(blob))
+            .map_err(|e| corrupt(&format!("unreadable optimizer state: {e}")))?;
+        Ok(Self {
+            source: raw.header.model.source.clone(),
+            config,
+            model,
+            optim,
+            step: state.step,
+            rng: state.rng,
+            device,
+            schedule: Schedule::paper(),
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn presets_validate_and_lr_decays() {
+        for cfg in [
+            TrainConfig::paper(174),
+            TrainConfig::tiny(12),
+            TrainConfig::fast(12),
+        ] {
+            cfg.validate().unwrap();
+        }
+        let p = TrainConfig::paper(174);
+        assert_eq!(p.unet.num_params(), 5_262_546);
+        assert_eq!((p.batch, p.steps, p.unet.dropout), (64, 60_000, 0.5));
+        assert!((p.lr_at(0) - 1e-4).abs() < 1e-18);
+        // MODEL.md §4.1: lr(20k) = 6.70e-5, lr(60k) = 3.01e-5.
+        assert!((p.lr_at(20_000) - 6.70e-5).abs() < 5e-8);
+        assert!((p.lr_at(60_000) - 3.01e-5).abs() < 5e-8);
+        assert_eq!(TrainConfig::tiny(3).lr_at(100), 2e-3);
+    }
+
+    #[test]
+    fn smoothness_is_refused_clearly() {
+        let mut cfg = TrainConfig::tiny(6);
+        cfg.smooth_weight = 1.0;
+        let e = cfg.validate().unwrap_err();
+        assert!(matches!(e, Error::Unsupported(_)), "{e}");
+        cfg.smooth_weight = -1.0;
+        assert!(matches!(cfg.validate(), Err(Error::Config(_))));
+    }
+
+    #[test]
+    fn loss_per_item_is_the_flat_mean() {
+        let dev = Device::flex();
+        let x0 = Tensor::<3>::from_data(
+            TensorData::new(vec![1.0f32, 2.0, 3.0, 4.0], [2, 1, 2]),
+            &dev,
+        );
+        let pred = Tensor::<3>::zeros([2, 1, 2], &dev);
+        let l = loss_per_item(x0, pred)
+            .into_data()
+            .try_into_vec_as::<f32>()
+            .unwrap();
+        assert_eq!(l, vec![2.5, 12.5]);
+    }
+}

@@ -1,0 +1,302 @@
+//! The QnA-UNet (MODEL.md §2.2): one input conv, ResBlock+QnA, ResBlock+QnA, a single long skip
+//! (concat `[current, skip]`), ResBlock+QnA, then GN → SiLU → zero conv. No down/upsampling.
+//!
+//! Tensors are `[B, C, F]`, channels first, time last. An odd F gets one zero frame appended
+//! before the first conv (it takes part in every GroupNorm) and the output is cropped back, as in
+//! the reference. The output is the x0 prediction.
+
+use burn::nn::GroupNorm;
+use burn::nn::conv::Conv1d;
+use burn::prelude::*;
+use burn::tensor::activation::silu;
+use burn::tensor::ops::PadMode;
+
+use crate::config::UNetConfig;
+use crate::embedding::{TimestepEmbedding, sinusoid};
+use crate::qna::QnaBlock;
+use crate::resblock::{ResBlock, group_norm, torch_conv, zero_conv};
+
+/// The SinMDM network. Build it with [`UNetConfig::init`].
+#[derive(Module, Debug)]
+pub struct UNet {
+    /// `time_embed`.
+    pub(crate) time_embed: TimestepEmbedding,
+    /// `input_blocks.0.0`: Conv1d C → width, k3.
+    pub(crate) input_conv: Conv1d,
+    /// `input_blocks.1.0`.
+    pub(crate) in1_res: ResBlock,
+    /// `input_blocks.1.1`.
+    pub(crate) in1_attn: QnaBlock,
+    /// `output_blocks.0.0`.
+    pub(crate) out0_res: ResBlock,
+    /// `output_blocks.0.1`.
+    pub(crate) out0_attn: QnaBlock,
+    /// `output_blocks.1.0` (2·width → width, with a 1×1 skip conv).
+    pub(crate) out1_res: ResBlock,
+    /// `output_blocks.1.1`.
+    pub(crate) out1_attn: QnaBlock,
+    /// `out.0`: GroupNorm(width).
+    pub(crate) out_norm: GroupNorm,
+    /// `out.2`: Conv1d width → C, k3, zero-initialised.
+    pub(crate) out_conv: Conv1d,
+    /// The shape this network was built with (not a parameter).
+    #[module(skip)]
+    pub(crate) config: UNetConfig,
+}
+
+/// Activations of one forward pass, for parity tests against the reference
+/// (`unet_c174/intermediates.safetensors`). F' is F rounded up to even.
+#[derive(Debug, Clone)]
+pub struct Intermediates {
+    /// Cos-first sinusoid of t, `[B, width]`.
+    pub temb_sinusoid: Tensor<2>,
+    /// Timestep embedding, `[B, time_embed_dim]`.
+    pub emb: Tensor<2>,
+    /// Input conv output, `[B, width, F']`.
+    pub h0: Tensor<3>,
+    /// `input_blocks.1.0` ResBlock output, `[B, width, F']`.
+    pub in1_res: Tensor<3>,
+    /// `QnA(GN(in1_res))`, before the residual add, `[B, width, F']`.
+    pub in1_qna_core: Tensor<3>,
+    /// `input_blocks.1` output, `[B, width, F']`.
+    pub h1: Tensor<3>,
+    /// `output_blocks.0` output, `[B, width, F']`.
+    pub h2: Tensor<3>,
+    /// `output_blocks.1` output, `[B, width, F']`.
+    pub h3: Tensor<3>,
+    /// Output before the crop to F, `[B, C, F']`.
+    pub out_padded: Tensor<3>,
+}
+
+impl UNet {
+    /// A freshly initialised network; prefer [`UNetConfig::init`], which validates `config`.
+    pub(crate) fn new(config: UNetConfig, device: &Device) -> Self {
+        let (c, w, e, g) = (
+            config.in_channels,
+            config.model_channels,
+            config.time_embed_dim,
+            config.groups,
+        );
+        let res = |cin: usize| ResBlock::new(cin, w, e, g, config.dropout, device);
+        let attn = || QnaBlock::new(config.num_heads, config.head_dim, g, device);
+        Self {
+            time_embed: TimestepEmbedding::new(w, e, device),
+            input_conv: torch_conv(c, w, 3, device),
+            in1_res: res(w),
+            in1_attn: attn(),
+            out0_res: res(w),
+            out0_attn: attn(),
+            out1_res: res(2 * w),
+            out1_attn: attn(),
+            out_norm: group_norm(g, w, device),
+            out_conv: zero_conv(w, c, 3, device),
+            config,
+        }
+    }
+
+    /// The configuration this network was built with.
+    pub fn config(&self) -> &UNetConfig {
+        &self.config
+    }
+
+    /// Predicts x0. `x [B, C, F]` (any F ≥ 1), `t [B]` Int diffusion step indices 0..999.
+    /// Returns `[B, C, F]`.
+    ///
+    /// # Panics
+    /// If C differs from `config().in_channels` or `t` does not have B entries (shape bugs of
+    /// the caller, not data errors).
+    pub fn forward(&self, x: Tensor<3>, t: Tensor<1, Int>) -> Tensor<3> {
+        self.run(x, t, false).0
+    }
+
+    /// [`Self::forward`] that also returns every intermediate activation the reference vectors
+    /// record. Meant for parity tests; it costs only a few extra handles.
+    pub fn forward_with_intermediates(
+        &self,
+        x: Tensor<3>,
+        t: Tensor<1, Int>,
+    ) -> (Tensor<3>, Intermediates) {
+        let (y, inter) = self.run(x, t, true);
+        // `run` always records when asked to.
+        (y, inter.expect("intermediates recorded"))
+    }
+
+    fn run(
+        &self,
+        x: Tensor<3>,
+        t: Tensor<1, Int>,
+        record: bool,
+    ) -> (Tensor<3>, Option<Intermediates>) {
+        let [batch, channels, frames] = x.dims();
+        assert_eq!(
+            channels, self.config.in_channels,
+            "UNet built for {} channels got {channels}",
+            self.config.in_channels
+        );
+        assert_eq!(t.dims(), [batch], "t must have one step per batch item");
+        let x = if frames % 2 == 1 {
+            x.pad([(0, 1)], PadMode::Constant(0.0))
+        } else {
+            x
+        };
+
+        let temb_sinusoid = sinusoid(t, self.config.model_channels);
+        let emb = self.time_embed.forward_sinusoid(temb_sinusoid.clone());
+        let emb_silu = silu(emb.clone());
+
+        let h0 = self.input_conv.forward(x);
+        let in1_res = self.in1_res.forward(h0.clone(), emb_silu.clone());
+        let (h1, in1_qna_core) = if record {
+            let core = self.in1_attn.core(in1_res.clone());
+            (in1_res.clone() + core.clone(), Some(core))
+        } else {
+            (self.in1_attn.forward(in1_res.clone()), None)
+        };
+        let h2 = self
+            .out0_attn
+            .forward(self.out0_res.forward(h1.clone(), emb_silu.clone()));
+        let cat = Tensor::cat(vec![h2.clone(), h0.clone()], 1);
+        let h3 = self.out1_attn.forward(self.out1_res.forward(cat, emb_silu));
+        let out_padded = self
+            .out_conv
+            .forward(silu(self.out_norm.forward(h3.clone())));
+        let y = if frames % 2 == 1 {
+            out_padded.clone().narrow(2, 0, frames)
+        } else {
+            out_padded.clone()
+        };
+        let inter = match (record, in1_qna_core) {
+            (true, Some(in1_qna_core)) => Some(Intermediates {
+                temb_sinusoid,
+                emb,
+                h0,
+                in1_res,
+                in1_qna_core,
+                h1,
+                h2,
+                h3,
+                out_padded,
+            }),
+            _ => None,
+        };
+        (y, inter)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use burn::tensor::Distribution;
+
+    #[test]
+    fn paper_network_has_reference_param_count() {
+        let dev = Device::flex();
+        for c in [174, 189] {
+            let cfg = UNetConfig::paper(c);
+            let net = cfg.init(&dev).unwrap();
+            assert_eq!(net.num_params(), cfg.num_params());
+            assert_eq!(net.num_params(), 4_995_108 + 1537 * c);
+        }
+        assert_eq!(
+            UNetConfig::paper(174).init(&dev).unwrap().num_params(),
+            5_262_546
+        );
+    }
+
+    #[test]
+    fn fresh_network_outputs_exact_zero() {
+        let dev = Device::flex();
+        let net = UNetConfig::paper(12).with_width(64).init(&dev).unwrap();
+        for frames in [1, 6, 7] {
+            let x = Tensor::<3>::random([2, 12, frames], Distribution::Normal(0.0, 1.0), &dev);
+            let t = Tensor::<1, Int>::from_data(TensorData::new(vec![3i64, 998], [2]), &dev);
+            let y = net.forward(x, t);
+            assert_eq!(y.dims(), [2, 12, frames]);
+            let v = y.into_data().try_into_vec::<f32>().unwrap();
+            assert!(v.iter().all(|&e| e == 0.0), "fresh net must output 0");
+        }
+    }
+
+    #[test]
+    fn safetensors_store_round_trip() {
+        use burn::store::{ModuleSnapshot, SafetensorsStore};
+        let dev = Device::flex();
+        let cfg = UNetConfig::paper(5).with_width(32);
+        let mut a = cfg.init(&dev).unwrap();
+        // Make the output non-zero so the comparison means something.
+        a.out_conv.weight = burn::module::Param::from_tensor(Tensor::random(
+            [5, 32, 3],
+            Distribution::Normal(0.0, 0.1),
+            &dev,
+        ));
+        let mut store = SafetensorsStore::from_bytes(None);
+        a.save_into(&mut store).unwrap();
+        let bytes = store.get_bytes().unwrap();
+        let mut b = cfg.init(&dev).unwrap();
+        let result = b
+            .load_from(&mut SafetensorsStore::from_bytes(Some(bytes)))
+            .unwrap();
+        assert!(result.errors.is_empty() && result.missing.is_empty());
+        assert_eq!(result.applied.len(), 72);
+        let x = Tensor::<3>::random([2, 5, 9], Distribution::Normal(0.0, 1.0), &dev);
+        let t = Tensor::<1, Int>::from_data(TensorData::new(vec![1i64, 500], [2]), &dev);
+        let ya = a
+            .forward(x.clone(), t.clone())
+            .into_data()
+            .try_into_vec::<f32>()
+            .unwrap();
+        let yb = b.forward(x, t).into_data().try_into_vec::<f32>().unwrap();
+        assert!(ya.iter().any(|&v| v != 0.0));
+        assert_eq!(ya, yb);
+    }
+
+    #[test]
+    fn backward_reaches_every_parameter() {
+        use burn::module::{ModuleVisitor, Param};
+        let dev = Device::flex().autodiff();
+        let cfg = UNetConfig::paper(4).with_width(32);
+        let mut net = cfg.init(&dev).unwrap();
+        net.out_conv.weight = Param::from_tensor(Tensor::random(
+            [4, 32, 3],
+            Distribution::Normal(0.0, 0.1),
+            &dev,
+        ));
+        for block in [&mut net.in1_res, &mut net.out0_res, &mut net.out1_res] {
+            block.out_conv.weight = Param::from_tensor(Tensor::random(
+                [32, 32, 3],
+                Distribution::Normal(0.0, 0.1),
+                &dev,
+            ));
+        }
+        let x = Tensor::<3>::random([2, 4, 8], Distribution::Normal(0.0, 1.0), &dev);
+        let t = Tensor::<1, Int>::from_data(TensorData::new(vec![3i64, 700], [2]), &dev);
+        let loss = net.forward(x, t).square().mean();
+        let grads = loss.backward();
+        struct Check<'a> {
+            grads: &'a burn::tensor::Gradients,
+            with_grad: usize,
+            total: usize,
+        }
+        impl ModuleVisitor for Check<'_> {
+            fn visit_float<const D: usize>(&mut self, p: &Param<Tensor<D>>) {
+                self.total += 1;
+                if let Some(g) = p.val().grad(self.grads) {
+                    let g = g.into_data().try_into_vec::<f32>().unwrap();
+                    assert!(g.iter().all(|v| v.is_finite()));
+                    if g.iter().any(|&v| v != 0.0) {
+                        self.with_grad += 1;
+                    }
+                }
+            }
+        }
+        let mut check = Check {
+            grads: &grads,
+            with_grad: 0,
+            total: 0,
+        };
+        net.visit(&mut check);
+        assert_eq!(check.total, 72);
+        // rpe and Wk_bias start at 0 but still get gradients; every tensor must receive one.
+        assert_eq!(check.with_grad, 72);
+    }
+}
