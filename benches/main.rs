@@ -1,1 +1,6 @@
-fn main() {}
+//! The one bench entry point: `cargo bench --bench main [-- FILTER]`. Each group lives in
+//! `benchmarks/<name>.rs`.
+
+mod benchmarks;
+
+criterion::criterion_main!(benchmarks::unet_step::group);

@@ -32,6 +32,9 @@ pub enum Command {
     /// Time one training step and one sampling step (compare with shared/bench/pytorch_step.py).
     #[command(after_help = "Example:\n  sinmdm bench step --batch 64 --frames 128 --channels 174 --json")]
     Bench(BenchArgs),
+    /// Score motion against its training clip with the paper's metrics and the fidelity metrics.
+    #[command(after_help = "Examples:\n  sinmdm eval walk.model --gt data/cmu_12_01_walk.bvh --samples 20 --json\n  sinmdm eval --gt walk.bvh out_00.bvh out_01.bvh\n  sinmdm eval --gt walk.bvh genmm/s*.bvh --sample-fps 30\n  sinmdm eval --features gt.npy samples.npy")]
+    Eval(EvalArgs),
 }
 
 /// How a BVH file is read and brought to metres, Y-up.
@@ -232,6 +235,9 @@ pub struct BenchArgs {
 pub enum BenchWhat {
     /// One training step (forward + backward + AdamW) and one sampling step (batch 1).
     Step(BenchStepArgs),
+    /// Run a benchmark manifest: train (or reuse) each clip × preset, sample, score, write tables.
+    #[command(after_help = "Example:\n  sinmdm bench run bench/manifest.toml\n  sinmdm bench run bench/manifest_quick.toml --quick --out /tmp/bench")]
+    Run(BenchRunArgs),
 }
 
 /// `sinmdm bench step`
@@ -255,6 +261,102 @@ pub struct BenchStepArgs {
     /// Print one JSON object.
     #[arg(long)]
     pub json: bool,
+    /// Compute device.
+    #[arg(long, value_enum, default_value = "cpu")]
+    pub device: DeviceArg,
+}
+
+/// Which averaging protocol `sinmdm eval` follows (METRICS.md §10).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum ProtocolArg {
+    /// SinMDM: 20 samples of 2M frames, seed 10.
+    Sinmdm,
+    /// GANimator: 200 samples of 2M frames.
+    Ganimator,
+}
+
+/// `sinmdm eval`
+#[derive(Debug, Args)]
+pub struct EvalArgs {
+    /// A model file (with --gt: sample, then score), or BVH sample files (with --gt: score them).
+    pub inputs: Vec<PathBuf>,
+    /// The ground-truth clip (BVH).
+    #[arg(long, conflicts_with = "features")]
+    pub gt: Option<PathBuf>,
+    /// Raw feature arrays: the GT `[T, D]` then one or more sample files `[S, T, D]` or `[T, D]`
+    /// (.npy float32/float64, C order, or .safetensors).
+    #[arg(long, num_args = 2.., value_names = ["GT", "SAMPLES"])]
+    pub features: Vec<PathBuf>,
+    /// Tensor name inside .safetensors files (default: the first tensor of each file).
+    #[arg(long)]
+    pub key: Option<String>,
+    /// --features: drop this many trailing channels (6 for a raw sinmdm representation).
+    #[arg(long, default_value_t = 0)]
+    pub drop_last: usize,
+    /// --features: channels holding contact labels (comma-separated), for contact validity.
+    #[arg(long, value_delimiter = ',')]
+    pub contact_channels: Vec<usize>,
+    /// Averaging protocol (sets the default sample count).
+    #[arg(long, value_enum, default_value = "sinmdm")]
+    pub protocol: ProtocolArg,
+    /// Number of samples to draw (model mode; default: 20, or 200 for --protocol ganimator).
+    #[arg(long)]
+    pub samples: Option<usize>,
+    /// Sample length: `2x` (twice the GT, the protocol), a number of frames, or seconds (`12s`).
+    #[arg(long, default_value = "2x")]
+    pub length: String,
+    /// Seed of the sampling noise (model mode) and of the intra-diversity offsets.
+    #[arg(long, default_value_t = 10)]
+    pub seed: u64,
+    /// Sampler (the paper's protocol is ddpm with all 1000 steps).
+    #[arg(long, value_enum, default_value = "ddim")]
+    pub sampler: SamplerArg,
+    /// Denoising steps (default: 50 for ddim, 1000 for ddpm).
+    #[arg(long)]
+    pub steps: Option<usize>,
+    /// BVH mode: frame rate both GT and samples are resampled to: a number or `native`.
+    #[arg(long, default_value = "30")]
+    pub fps: String,
+    /// BVH mode: the samples' real frame rate, overriding their `Frame Time` (GenMM writes 1.0).
+    #[arg(long)]
+    pub sample_fps: Option<f64>,
+    /// BVH mode: contact joints by name (comma-separated); default: detected on the GT.
+    #[arg(long, value_delimiter = ',')]
+    pub contact_joints: Vec<String>,
+    /// BVH mode: contact speed threshold in m/s.
+    #[arg(long, default_value_t = 0.54)]
+    pub contact_speed: f64,
+    /// Print one JSON object instead of a table.
+    #[arg(long)]
+    pub json: bool,
+    /// Also write the JSON report to this file.
+    #[arg(short, long)]
+    pub output: Option<PathBuf>,
+    /// Compute device (model mode).
+    #[arg(long, value_enum, default_value = "cpu")]
+    pub device: DeviceArg,
+    /// How the GT and BVH samples are read (BVH mode; a model uses its own stored preprocessing).
+    #[command(flatten)]
+    pub clip_args: ClipArgs,
+}
+
+/// `sinmdm bench run`
+#[derive(Debug, Args)]
+pub struct BenchRunArgs {
+    /// The benchmark manifest (TOML).
+    pub manifest: PathBuf,
+    /// Run the manifest's small `[quick]` variant (tiny preset, 2 clips, few samples), for CI.
+    #[arg(long)]
+    pub quick: bool,
+    /// Folder for the .md, .csv, .json and radar .png (default: `results/` next to the manifest).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Folder of cached models (default: `cache/` next to the manifest).
+    #[arg(long)]
+    pub cache: Option<PathBuf>,
+    /// Retrain even when a cached model exists.
+    #[arg(long)]
+    pub no_cache: bool,
     /// Compute device.
     #[arg(long, value_enum, default_value = "cpu")]
     pub device: DeviceArg,

@@ -96,7 +96,7 @@ impl UNetConfig {
     /// Builds a freshly initialised network (MODEL.md §2.6) on `device`. Its output is exactly 0.
     pub fn init(&self, device: &Device) -> Result<UNet> {
         self.validate()?;
-        Ok(UNet::new(self.clone(), device))
+        Ok(UNet::new(self.clone(), device).materialize())
     }
 
     /// The parameter count, from the formulas of MODEL.md §2.7

@@ -20,4 +20,7 @@ pub mod schedule;
 pub mod train;
 pub mod unet;
 
+pub use config::UNetConfig;
+pub use device::DeviceKind;
 pub use error::{Error, Result};
+pub use unet::UNet;

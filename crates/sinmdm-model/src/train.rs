@@ -367,7 +367,8 @@ impl Trainer {
             let lr = self.config.lr_at(self.step);
             let loss = self.step(data)?;
             let every = self.config.checkpoint_every;
-            let due = self.step == self.config.steps || (every > 0 && self.step.is_multiple_of(every));
+            let due =
+                self.step == self.config.steps || (every > 0 && self.step.is_multiple_of(every));
             let checkpointed = match checkpoint {
                 Some(p) if due => {
                     self.save_checkpoint(p)?;

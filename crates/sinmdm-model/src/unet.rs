@@ -5,6 +5,7 @@
 //! before the first conv (it takes part in every GroupNorm) and the output is cropped back, as in
 //! the reference. The output is the x0 prediction.
 
+use burn::module::{ModuleVisitor, Param};
 use burn::nn::GroupNorm;
 use burn::nn::conv::Conv1d;
 use burn::prelude::*;
@@ -92,6 +93,20 @@ impl UNet {
             out_conv: zero_conv(w, c, 3, device),
             config,
         }
+    }
+
+    /// Draws every parameter now, in field order. Burn initialises parameters lazily (on first
+    /// use), which would tie the initial weights to whatever random draws happen before the first
+    /// forward, and lets clones of a fresh model share uninitialised state (STACK.md §4 gotcha 1).
+    pub(crate) fn materialize(self) -> Self {
+        struct Touch;
+        impl ModuleVisitor for Touch {
+            fn visit_float<const D: usize>(&mut self, p: &Param<Tensor<D>>) {
+                let _ = p.val();
+            }
+        }
+        self.visit(&mut Touch);
+        self
     }
 
     /// The configuration this network was built with.
@@ -201,6 +216,24 @@ mod tests {
             UNetConfig::paper(174).init(&dev).unwrap().num_params(),
             5_262_546
         );
+    }
+
+    #[test]
+    fn init_draws_every_parameter_eagerly() {
+        struct Lazy(usize, usize);
+        impl ModuleVisitor for Lazy {
+            fn visit_float<const D: usize>(&mut self, p: &Param<Tensor<D>>) {
+                self.0 += 1;
+                self.1 += usize::from(!p.is_initialized());
+            }
+        }
+        let net = UNetConfig::paper(7)
+            .with_width(32)
+            .init(&Device::flex())
+            .unwrap();
+        let mut lazy = Lazy(0, 0);
+        net.visit(&mut lazy);
+        assert_eq!((lazy.0, lazy.1), (72, 0));
     }
 
     #[test]

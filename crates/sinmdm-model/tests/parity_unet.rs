@@ -228,8 +228,7 @@ fn parity_c174_weights_refuse_a_c189_network() {
     let dev = device(DeviceKind::Flex).unwrap();
     let net = UNetConfig::paper(189).init(&dev).unwrap();
     let err = load_reference_safetensors(net, &vectors.join("unet_c174/weights.safetensors"))
-        .err()
-        .expect("shape mismatch must fail");
+        .expect_err("shape mismatch must fail");
     match err {
         sinmdm_model::Error::Shape {
             key,

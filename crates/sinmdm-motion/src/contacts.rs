@@ -57,25 +57,23 @@ pub fn body_scaled_speed(height_m: f64) -> f64 {
     DEFAULT_CONTACT_SPEED_MPS * height_m / REFERENCE_HEIGHT_M
 }
 
-/// World positions of the rest pose's joints.
-fn rest_positions(skeleton: &Skeleton) -> Vec<DVec3> {
-    fk::world_pose(skeleton, &fk::rest_pose(skeleton)).positions
-}
-
-/// Extent along Y (max − min) of a set of positions.
+/// Extent along Y (min, max) of a set of positions.
 fn extent_y(points: &[DVec3]) -> (f64, f64) {
     let lo = points.iter().map(|p| p.y).fold(f64::INFINITY, f64::min);
     let hi = points.iter().map(|p| p.y).fold(f64::NEG_INFINITY, f64::max);
     (lo, hi)
 }
 
-/// The default contact joints (MOTION.md §6, generic mode): the leaf joints whose height is
-/// within `0.1·H` of the lowest joint, in file order. Heights come from the rest pose; when the
-/// rest pose is flat (height extent below 1e-6 m, e.g. all offsets zero) frame 0 is used instead.
-/// `H` is the joints' extent along Y. Returns an empty list when nothing qualifies (no slots).
+/// The default contact joints (MOTION.md §6, generic mode): the leaf joints whose rest height is
+/// within `0.1·H` of the lowest rest joint, in file order; `H` is the rest joints' extent along Y.
+/// When the rest pose is flat (extent below 1e-6 m, e.g. all offsets zero) frame 0 is used
+/// instead. Returns an empty list when nothing qualifies (no contact slots).
+///
+/// This relies on the clip being Y-up: on the shared files with the right up axis it picks the
+/// feet of every human and animal (toe tips, paws, fin tips for the shark).
 pub fn default_contact_joints(clip: &Clip) -> Vec<usize> {
     let skeleton = &clip.skeleton;
-    let mut positions = rest_positions(skeleton);
+    let mut positions = fk::world_pose(skeleton, &fk::rest_pose(skeleton)).positions;
     let (mut lo, mut hi) = extent_y(&positions);
     if hi - lo < 1e-6 {
         if let Some(pose) = clip.poses.first() {
@@ -136,7 +134,11 @@ fn close_matches(skeleton: &Skeleton, name: &str) -> Vec<String> {
         })
         .collect();
     scored.sort_by_key(|&(d, _)| d);
-    scored.into_iter().take(5).map(|(_, n)| n.to_string()).collect()
+    scored
+        .into_iter()
+        .take(5)
+        .map(|(_, n)| n.to_string())
+        .collect()
 }
 
 /// Levenshtein distance over chars.
@@ -241,14 +243,18 @@ mod tests {
         let err = contact_joints_by_name(&s, &["LeftFot".into()])
             .unwrap_err()
             .to_string();
-        assert!(err.contains("'LeftFot'") && err.contains("close matches: LeftFoot"), "{err}");
+        assert!(
+            err.contains("'LeftFot'") && err.contains("close matches: LeftFoot"),
+            "{err}"
+        );
     }
 
     #[test]
     fn labels_threshold_on_displacement() {
         // One joint moving 0.01, 0.03, 0.0 m per frame; ε = 0.54/30 = 0.018 m.
         let xs = [0.0, 0.01, 0.04, 0.04];
-        let positions: Vec<Vec<DVec3>> = xs.iter().map(|&x| vec![DVec3::new(x, 0.0, 0.0)]).collect();
+        let positions: Vec<Vec<DVec3>> =
+            xs.iter().map(|&x| vec![DVec3::new(x, 0.0, 0.0)]).collect();
         let cfg = ContactConfig {
             joints: vec![0],
             speed_mps: DEFAULT_CONTACT_SPEED_MPS,

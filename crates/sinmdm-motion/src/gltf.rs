@@ -36,8 +36,10 @@ use std::collections::{BTreeMap, HashSet};
 use std::path::{Path, PathBuf};
 
 /// A non-root joint whose translation deviates from its rest offset by more than this (metres)
-/// gets a translation channel; the root always does.
-const TRANSLATION_THRESHOLD_M: f64 = 1e-5;
+/// gets a translation channel; the root always does. About f32 resolution at 1 m, far below the
+/// representation's 1e-5 m, so that the file reproduces the clip's FK exactly (sub-threshold
+/// deviations add up along long chains, e.g. MakeHuman's delta-mode toes).
+const TRANSLATION_THRESHOLD_M: f64 = 1e-7;
 
 /// One clip to export.
 #[derive(Clone, Debug)]
@@ -159,10 +161,12 @@ impl Builder {
     }
 
     /// Appends raw bytes as a new buffer view starting on a 4-byte boundary.
-    fn view(&mut self, bytes: &[u8], target: Option<json::buffer::Target>) -> json::Index<json::buffer::View> {
-        while self.bin.len() % 4 != 0 {
-            self.bin.push(0);
-        }
+    fn view(
+        &mut self,
+        bytes: &[u8],
+        target: Option<json::buffer::Target>,
+    ) -> json::Index<json::buffer::View> {
+        pad_to_4(&mut self.bin, 0);
         let offset = self.bin.len();
         self.bin.extend_from_slice(bytes);
         self.root.push(json::buffer::View {
@@ -232,6 +236,11 @@ impl Builder {
             target,
         )
     }
+}
+
+/// Appends `fill` bytes until the length is a multiple of 4.
+fn pad_to_4(bytes: &mut Vec<u8>, fill: u8) {
+    bytes.resize(bytes.len().next_multiple_of(4), fill);
 }
 
 /// Per-component min and max of interleaved `width`-wide elements.
@@ -329,8 +338,9 @@ fn add_instance(
             ..Default::default()
         });
     }
-    let joint_nodes: Vec<json::Index<json::Node>> =
-        (0..n).map(|j| json::Index::new(first_node + j as u32)).collect();
+    let joint_nodes: Vec<json::Index<json::Node>> = (0..n)
+        .map(|j| json::Index::new(first_node + j as u32))
+        .collect();
 
     let mut scene_nodes = Vec::new();
     let root_joint = joint_nodes[0];
@@ -371,7 +381,10 @@ fn add_instance(
             })
             .collect();
         let ibm = b.floats(&ibm, json::accessor::Type::Mat4, 16, false, None);
-        let skin_name = names.claim(&format!("{}skin", prefix.map_or(String::new(), |p| format!("{p}_"))));
+        let skin_name = names.claim(&format!(
+            "{}skin",
+            prefix.map_or(String::new(), |p| format!("{p}_"))
+        ));
         let skin = b.root.push(json::Skin {
             extensions: None,
             extras: Default::default(),
@@ -445,7 +458,11 @@ fn basis(d: DVec3) -> [DVec3; 3] {
 
 /// One box per bone (joint → child, joint → End Site), weighted to the joint; a small cube on
 /// leaves without a bone. Box thickness scales with bone length, bounded by the body height.
-fn add_proxy_mesh(b: &mut Builder, skeleton: &Skeleton, rest: &[DVec3]) -> Result<json::Index<json::Mesh>> {
+fn add_proxy_mesh(
+    b: &mut Builder,
+    skeleton: &Skeleton,
+    rest: &[DVec3],
+) -> Result<json::Index<json::Mesh>> {
     let height = {
         let h = crate::units::skeleton_height(skeleton);
         if h.is_finite() && h > 1e-9 { h } else { 1.0 }
@@ -465,7 +482,12 @@ fn add_proxy_mesh(b: &mut Builder, skeleton: &Skeleton, rest: &[DVec3]) -> Resul
                 continue;
             }
             let w = (0.1 * len).clamp(0.004 * height, 0.025 * height);
-            mesh.add_box((rest[j] + t) * 0.5, basis(seg / len), [0.5 * len, w, w], j as u16);
+            mesh.add_box(
+                (rest[j] + t) * 0.5,
+                basis(seg / len),
+                [0.5 * len, w, w],
+                j as u16,
+            );
             emitted = true;
         }
         if !emitted && skeleton.is_leaf(j) {
@@ -475,13 +497,30 @@ fn add_proxy_mesh(b: &mut Builder, skeleton: &Skeleton, rest: &[DVec3]) -> Resul
     }
     if mesh.positions.is_empty() {
         // A skeleton of coincident joints: one cube on the root keeps the mesh valid.
-        mesh.add_box(rest[0], [DVec3::X, DVec3::Y, DVec3::Z], [0.01 * height; 3], 0);
+        mesh.add_box(
+            rest[0],
+            [DVec3::X, DVec3::Y, DVec3::Z],
+            [0.01 * height; 3],
+            0,
+        );
     }
     use json::accessor::Type;
     use json::buffer::Target;
     let vertex_count = mesh.positions.len() / 3;
-    let position = b.floats(&mesh.positions, Type::Vec3, 3, true, Some(Target::ArrayBuffer));
-    let normal = b.floats(&mesh.normals, Type::Vec3, 3, false, Some(Target::ArrayBuffer));
+    let position = b.floats(
+        &mesh.positions,
+        Type::Vec3,
+        3,
+        true,
+        Some(Target::ArrayBuffer),
+    );
+    let normal = b.floats(
+        &mesh.normals,
+        Type::Vec3,
+        3,
+        false,
+        Some(Target::ArrayBuffer),
+    );
     let joints = b.accessor(
         bytemuck::cast_slice(&mesh.joints),
         vertex_count,
@@ -489,7 +528,13 @@ fn add_proxy_mesh(b: &mut Builder, skeleton: &Skeleton, rest: &[DVec3]) -> Resul
         None,
         Some(Target::ArrayBuffer),
     );
-    let weights = b.floats(&mesh.weights, Type::Vec4, 4, false, Some(Target::ArrayBuffer));
+    let weights = b.floats(
+        &mesh.weights,
+        Type::Vec4,
+        4,
+        false,
+        Some(Target::ArrayBuffer),
+    );
     // u16 indices unless a vertex index would reach 65535 (reserved as primitive restart).
     let indices = if vertex_count < usize::from(u16::MAX) {
         let idx: Vec<u16> = mesh.indices.iter().map(|&i| i as u16).collect();
@@ -532,14 +577,16 @@ fn add_proxy_mesh(b: &mut Builder, skeleton: &Skeleton, rest: &[DVec3]) -> Resul
 }
 
 /// Joints whose translation needs a channel in any of the clips: the root, and non-root joints
-/// whose translation leaves the rest offset by more than 1e-5 m.
+/// whose translation leaves the rest offset by more than 1e-7 m.
 fn translated_joints(skeleton: &Skeleton, clips: &[&Clip]) -> Vec<bool> {
     (0..skeleton.len())
         .map(|j| {
             j == 0
                 || clips.iter().any(|c| {
                     c.poses.iter().any(|p| {
-                        (p.translations[j] - skeleton.joint(j).offset).abs().max_element()
+                        (p.translations[j] - skeleton.joint(j).offset)
+                            .abs()
+                            .max_element()
                             > TRANSLATION_THRESHOLD_M
                     })
                 })
@@ -559,7 +606,9 @@ fn add_clip_channels(
 ) {
     use json::accessor::Type;
     let frames = clip.frame_count();
-    let times: Vec<f32> = (0..frames).map(|k| (k as f64 * clip.frame_time) as f32).collect();
+    let times: Vec<f32> = (0..frames)
+        .map(|k| (k as f64 * clip.frame_time) as f32)
+        .collect();
     let input = b.floats(&times, Type::Scalar, 1, true, None);
     for (j, &node) in nodes.iter().enumerate() {
         // Rotations: normalized, hemisphere-continuous, (x, y, z, w).
@@ -576,7 +625,13 @@ fn add_clip_channels(
             values.extend(q.as_quat().normalize().to_array());
         }
         let output = b.floats(&values, Type::Vec4, 4, false, None);
-        push_channel(anim, input, output, node, json::animation::Property::Rotation);
+        push_channel(
+            anim,
+            input,
+            output,
+            node,
+            json::animation::Property::Rotation,
+        );
         if translated[j] {
             let shift = if j == 0 { root_shift } else { DVec3::ZERO };
             let values: Vec<f32> = clip
@@ -585,7 +640,13 @@ fn add_clip_channels(
                 .flat_map(|p| (p.translations[j] + shift).as_vec3().to_array())
                 .collect();
             let output = b.floats(&values, Type::Vec3, 3, false, None);
-            push_channel(anim, input, output, node, json::animation::Property::Translation);
+            push_channel(
+                anim,
+                input,
+                output,
+                node,
+                json::animation::Property::Translation,
+            );
         }
     }
 }
@@ -652,7 +713,10 @@ fn check_clip(c: &ExportClip) -> Result<()> {
         let finite = p.rotations.iter().all(|q| q.is_finite())
             && p.translations.iter().all(|t| t.is_finite());
         if !finite {
-            return Err(invalid(format!("clip '{}' frame {f} is not finite", c.name)));
+            return Err(invalid(format!(
+                "clip '{}' frame {f} is not finite",
+                c.name
+            )));
         }
     }
     Ok(())
@@ -684,7 +748,14 @@ fn build(clips: &[ExportClip], opts: &ExportOptions) -> Result<Builder> {
             let translated = translated_joints(skeleton, &all);
             for c in clips {
                 let mut anim = new_animation(&c.name);
-                add_clip_channels(&mut b, &mut anim, c.clip, &inst.joint_nodes, &translated, c.root_offset);
+                add_clip_channels(
+                    &mut b,
+                    &mut anim,
+                    c.clip,
+                    &inst.joint_nodes,
+                    &translated,
+                    c.root_offset,
+                );
                 b.root.push(anim);
             }
         }
@@ -692,10 +763,24 @@ fn build(clips: &[ExportClip], opts: &ExportOptions) -> Result<Builder> {
             let mut anim = new_animation("crowd");
             for c in clips {
                 let skeleton = &c.clip.skeleton;
-                let inst = add_instance(&mut b, &mut names, skeleton, opts, Some(&c.name), c.root_offset)?;
+                let inst = add_instance(
+                    &mut b,
+                    &mut names,
+                    skeleton,
+                    opts,
+                    Some(&c.name),
+                    c.root_offset,
+                )?;
                 scene_nodes.extend(&inst.scene_nodes);
                 let translated = translated_joints(skeleton, &[c.clip]);
-                add_clip_channels(&mut b, &mut anim, c.clip, &inst.joint_nodes, &translated, DVec3::ZERO);
+                add_clip_channels(
+                    &mut b,
+                    &mut anim,
+                    c.clip,
+                    &inst.joint_nodes,
+                    &translated,
+                    DVec3::ZERO,
+                );
             }
             b.root.push(anim);
         }
@@ -707,9 +792,7 @@ fn build(clips: &[ExportClip], opts: &ExportOptions) -> Result<Builder> {
         nodes: scene_nodes,
     });
     b.root.scene = Some(scene);
-    while b.bin.len() % 4 != 0 {
-        b.bin.push(0);
-    }
+    pad_to_4(&mut b.bin, 0);
     Ok(b)
 }
 
@@ -724,9 +807,7 @@ pub fn to_glb_bytes(clips: &[ExportClip], opts: &ExportOptions) -> Result<Vec<u8
         extras: Default::default(),
     });
     let mut json_bytes = b.root.to_vec().map_err(|e| invalid(e.to_string()))?;
-    while json_bytes.len() % 4 != 0 {
-        json_bytes.push(b' ');
-    }
+    pad_to_4(&mut json_bytes, b' ');
     let total = 12 + 8 + json_bytes.len() + 8 + b.bin.len();
     let total = u32::try_from(total).map_err(|_| invalid("the GLB would exceed 4 GiB"))?;
     let mut out = Vec::with_capacity(total as usize);
@@ -753,7 +834,9 @@ pub fn to_gltf_string(clips: &[ExportClip], opts: &ExportOptions) -> Result<Stri
         extensions: None,
         extras: Default::default(),
     });
-    b.root.to_string_pretty().map_err(|e| invalid(e.to_string()))
+    b.root
+        .to_string_pretty()
+        .map_err(|e| invalid(e.to_string()))
 }
 
 /// Writes a `.glb` atomically (`<path>.tmp`, then rename).
@@ -789,7 +872,11 @@ fn base64(bytes: &[u8]) -> String {
     const ALPHABET: &[u8; 64] = b"ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz0123456789+/";
     let mut out = String::with_capacity(bytes.len().div_ceil(3) * 4);
     for chunk in bytes.chunks(3) {
-        let b = [chunk[0], *chunk.get(1).unwrap_or(&0), *chunk.get(2).unwrap_or(&0)];
+        let b = [
+            chunk[0],
+            *chunk.get(1).unwrap_or(&0),
+            *chunk.get(2).unwrap_or(&0),
+        ];
         let n = (u32::from(b[0]) << 16) | (u32::from(b[1]) << 8) | u32::from(b[2]);
         for k in 0..4 {
             if k <= chunk.len() {
@@ -870,7 +957,13 @@ mod tests {
 
     #[test]
     fn base64_matches_rfc4648_vectors() {
-        let cases = [("", ""), ("f", "Zg=="), ("fo", "Zm8="), ("foo", "Zm9v"), ("foobar", "Zm9vYmFy")];
+        let cases = [
+            ("", ""),
+            ("f", "Zg=="),
+            ("fo", "Zm8="),
+            ("foo", "Zm9v"),
+            ("foobar", "Zm9vYmFy"),
+        ];
         for (plain, encoded) in cases {
             assert_eq!(base64(plain.as_bytes()), encoded);
         }
@@ -882,7 +975,10 @@ mod tests {
         let bytes = to_glb_bytes(&[export(&c, "sample_00")], &ExportOptions::default()).unwrap();
         assert_eq!(&bytes[..4], b"glTF");
         assert_eq!(u32::from_le_bytes(bytes[4..8].try_into().unwrap()), 2);
-        assert_eq!(u32::from_le_bytes(bytes[8..12].try_into().unwrap()) as usize, bytes.len());
+        assert_eq!(
+            u32::from_le_bytes(bytes[8..12].try_into().unwrap()) as usize,
+            bytes.len()
+        );
         let json_len = u32::from_le_bytes(bytes[12..16].try_into().unwrap()) as usize;
         assert_eq!(json_len % 4, 0);
         assert_eq!(&bytes[16..20], b"JSON");
@@ -890,7 +986,10 @@ mod tests {
         let (doc, buffers, _) = ::gltf::import_slice(&bytes).unwrap();
         // Names: verbatim, except the sanitizing collision, which keeps the original in extras.
         let names: Vec<&str> = doc.nodes().filter_map(|n| n.name()).collect();
-        assert_eq!(names[..6], ["rig:Hips", "Spine", "Head", "a.b", "ab_1", "Head_end"]);
+        assert_eq!(
+            names[..6],
+            ["rig:Hips", "Spine", "Head", "a.b", "ab_1", "Head_end"]
+        );
         let raw = doc.as_json().nodes[4].extras.as_ref().unwrap().get();
         assert_eq!(raw, r#"{"joint":"ab"}"#);
         for view in doc.views() {
@@ -937,10 +1036,17 @@ mod tests {
     #[test]
     fn gltf_text_embeds_the_buffer() {
         let c = clip();
-        let text = to_gltf_string(&[export(&c, "a"), export(&c, "b")], &ExportOptions::default()).unwrap();
+        let text = to_gltf_string(
+            &[export(&c, "a"), export(&c, "b")],
+            &ExportOptions::default(),
+        )
+        .unwrap();
         assert!(text.contains("data:application/octet-stream;base64,"));
         let (doc, _, _) = ::gltf::import_slice(text.as_bytes()).unwrap();
-        let anims: Vec<_> = doc.animations().filter_map(|a| a.name().map(String::from)).collect();
+        let anims: Vec<_> = doc
+            .animations()
+            .filter_map(|a| a.name().map(String::from))
+            .collect();
         assert_eq!(anims, ["a", "b"]);
     }
 
@@ -980,7 +1086,10 @@ mod tests {
         let parent = doc.nodes().find(|n| n.name() == Some("sample_00")).unwrap();
         assert_eq!(parent.transform().decomposed().0, [2.0, 0.0, 0.0]);
         assert!(doc.nodes().any(|n| n.name() == Some("sample_01_rig:Hips")));
-        let sanitized: HashSet<String> = doc.nodes().filter_map(|n| n.name().map(sanitize_node_name)).collect();
+        let sanitized: HashSet<String> = doc
+            .nodes()
+            .filter_map(|n| n.name().map(sanitize_node_name))
+            .collect();
         assert_eq!(sanitized.len(), doc.nodes().count());
     }
 
@@ -993,7 +1102,10 @@ mod tests {
             p.rotations.truncate(4);
             p.translations.truncate(4);
         }
-        let err = to_glb_bytes(&[export(&a, "a"), export(&b, "b")], &ExportOptions::default());
+        let err = to_glb_bytes(
+            &[export(&a, "a"), export(&b, "b")],
+            &ExportOptions::default(),
+        );
         assert!(err.unwrap_err().to_string().contains("different skeleton"));
         assert!(to_glb_bytes(&[], &ExportOptions::default()).is_err());
     }

@@ -339,18 +339,21 @@ pub fn encode(clip: &Clip, opts: &EncodeOptions) -> Result<(Features, Representa
         }
     }
     if opts.layout == LayoutKind::Generic {
-        for m in 1..skel.len() {
+        for (m, &original) in kept.iter().enumerate().skip(1) {
             let offset = skel.joint(m).offset;
-            let animated = model
-                .poses
-                .iter()
-                .any(|p| (p.translations[m] - offset).abs().max_element() > TRANSLATION_THRESHOLD_M);
+            let animated = model.poses.iter().any(|p| {
+                (p.translations[m] - offset).abs().max_element() > TRANSLATION_THRESHOLD_M
+            });
             if animated {
-                kinds.push(SlotKind::Translation { joint: kept[m] });
+                kinds.push(SlotKind::Translation { joint: original });
             }
         }
     }
-    kinds.extend(contact_joints.iter().map(|&joint| SlotKind::Contact { joint }));
+    kinds.extend(
+        contact_joints
+            .iter()
+            .map(|&joint| SlotKind::Contact { joint }),
+    );
     kinds.push(SlotKind::Root);
     let layout = Layout::from_kinds(kinds);
 
@@ -376,7 +379,10 @@ pub fn encode(clip: &Clip, opts: &EncodeOptions) -> Result<(Features, Representa
         if t >= frames {
             return (0.0, 0.0);
         }
-        (root_xz[t].0 - root_xz[t - 1].0, root_xz[t].1 - root_xz[t - 1].1)
+        (
+            root_xz[t].0 - root_xz[t - 1].0,
+            root_xz[t].1 - root_xz[t - 1].1,
+        )
     };
     for (f, pose) in model.poses.iter().enumerate() {
         let row = &mut data[f * c..(f + 1) * c];
@@ -407,7 +413,8 @@ pub fn encode(clip: &Clip, opts: &EncodeOptions) -> Result<(Features, Representa
             }
         }
     }
-    let features = Features::new(data, frames, c).map_err(|e| invalid("features", e.to_string()))?;
+    let features =
+        Features::new(data, frames, c).map_err(|e| invalid("features", e.to_string()))?;
     let begin = GroundPoint {
         x: root_xz[0].0,
         z: root_xz[0].1,
@@ -451,7 +458,10 @@ pub fn decode(features: &Features, meta: &RepresentationMeta) -> Result<(Clip, D
 
 /// Decodes features into a clip on the model skeleton (the reduced skeleton in Mixamo mode,
 /// identical to [`decode`] otherwise).
-pub fn decode_model(features: &Features, meta: &RepresentationMeta) -> Result<(Clip, DecodeReport)> {
+pub fn decode_model(
+    features: &Features,
+    meta: &RepresentationMeta,
+) -> Result<(Clip, DecodeReport)> {
     let c = meta.channels();
     if features.dim() != c {
         return Err(invalid(
@@ -473,8 +483,9 @@ pub fn decode_model(features: &Features, meta: &RepresentationMeta) -> Result<(C
         for slot in &meta.layout.slots {
             let v = &row[slot.offset..slot.offset + SLOT_WIDTH];
             let joint_of = |j: usize| {
-                meta.model_of(j)
-                    .ok_or_else(|| invalid("layout", format!("slot joint {j} is not a model joint")))
+                meta.model_of(j).ok_or_else(|| {
+                    invalid("layout", format!("slot joint {j} is not a model joint"))
+                })
             };
             match slot.kind {
                 SlotKind::Rotation { joint } => {
@@ -859,7 +870,10 @@ mod tests {
         assert_eq!(feature_slice_for_metrics(&meta), 0..60);
         // Root slot: v[0] = v[1] = 1.2/30 m per frame, absolute height, pads zero.
         let r = &features.row(0)[60..66];
-        assert!((r[0] - 0.04).abs() < 1e-6 && (r[2] - 0.01).abs() < 1e-6, "{r:?}");
+        assert!(
+            (r[0] - 0.04).abs() < 1e-6 && (r[2] - 0.01).abs() < 1e-6,
+            "{r:?}"
+        );
         assert_eq!(features.get(0, 60), features.get(1, 60));
         assert_eq!(features.get(0, 62), features.get(1, 62));
         assert!((features.row(5)[61] as f64 - clip.poses[5].translations[0].y).abs() < 1e-6);
@@ -869,7 +883,10 @@ mod tests {
             channels_for_joints(&meta, &[5]),
             (30..36).chain(42..48).collect::<Vec<_>>()
         );
-        assert_eq!(channels_for_joints(&meta, &[0]), (0..6).chain(60..66).collect::<Vec<_>>());
+        assert_eq!(
+            channels_for_joints(&meta, &[0]),
+            (0..6).chain(60..66).collect::<Vec<_>>()
+        );
     }
 
     #[test]
@@ -904,7 +921,10 @@ mod tests {
         let clip = animate(small_skeleton(), 10, &[5]);
         let (_, meta) = encode(&clip, &EncodeOptions::default()).unwrap();
         let json = serde_json::to_string(&meta).unwrap();
-        assert!(json.contains(r#"{"kind":"translation","joint":5,"offset":42}"#), "{json}");
+        assert!(
+            json.contains(r#"{"kind":"translation","joint":5,"offset":42}"#),
+            "{json}"
+        );
         let back: RepresentationMeta = serde_json::from_str(&json).unwrap();
         assert_eq!(back, meta);
     }
@@ -914,7 +934,12 @@ mod tests {
     fn mixamo_skeleton(extra_between: bool) -> Skeleton {
         let mut js: Vec<Joint> = Vec::new();
         let mut add = |name: &str, parent: Option<usize>, offset: [f64; 3]| -> usize {
-            js.push(joint(&format!("mixamorig:{name}"), parent, offset, parent.is_none()));
+            js.push(joint(
+                &format!("mixamorig:{name}"),
+                parent,
+                offset,
+                parent.is_none(),
+            ));
             js.len() - 1
         };
         let hips = add("Hips", None, [0.0, 1.0, 0.0]);
@@ -941,9 +966,17 @@ mod tests {
             let arm = add(&format!("{side}Arm"), Some(sh), [0.12 * x, 0.0, 0.0]);
             let fore = add(&format!("{side}ForeArm"), Some(arm), [0.27 * x, 0.0, 0.0]);
             let hand = add(&format!("{side}Hand"), Some(fore), [0.25 * x, 0.0, 0.0]);
-            let t1 = add(&format!("{side}HandThumb1"), Some(hand), [0.03 * x, -0.02, 0.02]);
+            let t1 = add(
+                &format!("{side}HandThumb1"),
+                Some(hand),
+                [0.03 * x, -0.02, 0.02],
+            );
             add(&format!("{side}HandThumb2"), Some(t1), [0.03 * x, 0.0, 0.0]);
-            add(&format!("{side}HandIndex1"), Some(hand), [0.09 * x, 0.0, 0.0]);
+            add(
+                &format!("{side}HandIndex1"),
+                Some(hand),
+                [0.09 * x, 0.0, 0.0],
+            );
         }
         Skeleton::new(js).unwrap()
     }
@@ -960,7 +993,11 @@ mod tests {
         assert_eq!(features.dim(), 174);
         assert_eq!(feature_slice_for_metrics(&meta), 0..168);
         let r = meta.reduction.as_ref().unwrap();
-        let names: Vec<&str> = r.kept.iter().map(|&j| match_name(&clip.skeleton.joint(j).name)).collect();
+        let names: Vec<&str> = r
+            .kept
+            .iter()
+            .map(|&j| match_name(&clip.skeleton.joint(j).name))
+            .collect();
         assert_eq!(names, MIXAMO_CORPS.to_vec());
         assert!(r.collapsed.is_empty());
         let contact_names: Vec<&str> = meta
@@ -969,9 +1006,18 @@ mod tests {
             .iter()
             .map(|&j| match_name(&clip.skeleton.joint(j).name))
             .collect();
-        assert_eq!(contact_names, ["LeftToe_End", "RightToe_End", "LeftToeBase", "RightToeBase"]);
+        assert_eq!(
+            contact_names,
+            ["LeftToe_End", "RightToe_End", "LeftToeBase", "RightToeBase"]
+        );
         assert_eq!(meta.layout.slots[24].offset, 144);
-        assert_eq!(meta.layout.slots[28], Slot { kind: SlotKind::Root, offset: 168 });
+        assert_eq!(
+            meta.layout.slots[28],
+            Slot {
+                kind: SlotKind::Root,
+                offset: 168
+            }
+        );
 
         // Full decode: the kept joints follow the clip exactly; dropped ones hold frame 0.
         let (back, _) = decode(&features, &meta).unwrap();
@@ -990,7 +1036,10 @@ mod tests {
     #[test]
     fn mixamo_rejects_missing_and_between_joints() {
         let mut js = mixamo_skeleton(false).joints().to_vec();
-        let i = js.iter().position(|j| j.name == "mixamorig:LeftToe_End").unwrap();
+        let i = js
+            .iter()
+            .position(|j| j.name == "mixamorig:LeftToe_End")
+            .unwrap();
         js[i].name = "mixamorig:LeftToe_Tip".into();
         let clip = animate(Skeleton::new(js).unwrap(), 3, &[]);
         let opts = EncodeOptions {
@@ -998,11 +1047,17 @@ mod tests {
             ..EncodeOptions::default()
         };
         let err = encode(&clip, &opts).unwrap_err().to_string();
-        assert!(err.contains("Problem in this skeleton") && err.contains("'LeftToe_End'"), "{err}");
+        assert!(
+            err.contains("Problem in this skeleton") && err.contains("'LeftToe_End'"),
+            "{err}"
+        );
 
         let clip = animate(mixamo_skeleton(true), 30, &[]);
         let err = encode(&clip, &opts).unwrap_err().to_string();
-        assert!(err.contains("mixamorig:Spine3") && err.contains("--allow-collapse"), "{err}");
+        assert!(
+            err.contains("mixamorig:Spine3") && err.contains("--allow-collapse"),
+            "{err}"
+        );
         let (features, meta) = encode(
             &clip,
             &EncodeOptions {

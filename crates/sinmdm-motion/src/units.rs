@@ -151,7 +151,8 @@ pub struct Conversion {
     pub up_axis: UpAxis,
     /// Whether the up axis was detected (rather than given).
     pub up_axis_detected: bool,
-    /// Relative margin of the detected up axis over the runner-up, `(best − second)/best`.
+    /// Relative margin of the detected up axis over the runner-up, `(best − second)/best`, where
+    /// +Y competes with its prior (MOTION.md §5.3; see the up-axis rule in this module).
     pub up_axis_margin: Option<f64>,
     /// Meaning of non-root position channels.
     pub translation_mode: TranslationMode,
@@ -360,68 +361,262 @@ fn pose_points(skel: &Skeleton, pose: &Pose) -> Vec<DVec3> {
     pts
 }
 
-/// Per signed axis, the mean over frames of how far the root sits above the lowest joint
-/// (MOTION.md §5.3), in file units.
-fn up_axis_scores(skel: &Skeleton, poses: &[Pose]) -> [(UpAxis, f64); 6] {
-    let mut sums = [0.0f64; 6];
-    // At most ~256 evenly spaced frames: the score is an average, not a per-frame property.
-    let step = poses.len().div_ceil(256).max(1);
-    let mut count = 0usize;
-    for pose in poses.iter().step_by(step) {
-        let w = world_pose(skel, pose);
-        let root = w.positions[0];
-        for (k, ax) in UpAxis::ALL.iter().enumerate() {
-            let d = ax.direction();
-            let lowest = w
-                .positions
-                .iter()
-                .map(|p| p.dot(d))
-                .fold(f64::INFINITY, f64::min);
-            sums[k] += root.dot(d) - lowest;
-        }
-        count += 1;
-    }
-    let mut out = [(UpAxis::Y, 0.0); 6];
-    for (k, ax) in UpAxis::ALL.iter().enumerate() {
-        out[k] = (
-            *ax,
-            if count > 0 {
-                sums[k] / count as f64
-            } else {
-                0.0
-            },
-        );
-    }
-    out
+// Tunables of the up-axis rule (MOTION.md §5.3 as refined here; see `detect_up_axis`).
+/// Contact band: points within this fraction of the pose's largest extent above its lowest point.
+const CONTACT_BAND: f64 = 0.05;
+/// Contact asymmetry (fraction of the skeleton's diameter) below which an axis shows no ground
+/// contact, and from which it shows full contact; linear in between.
+const CONTACT_NONE: f64 = 0.2;
+/// See [`CONTACT_NONE`].
+const CONTACT_FULL: f64 = 0.5;
+/// A challenger must beat the evidence for +Y by this factor (the BVH convention is +Y).
+const UP_PRIOR: f64 = 1.2;
+/// Weight of +Y's root height when its rest pose shows no ground contact (fish, snakes, spread
+/// wings): +Y keeps half its credit without contact, all of it with contact.
+const Y_WITHOUT_CONTACT: f64 = 0.5;
+/// Floor on +Y's evidence (fraction of the pose size), so ratios stay finite.
+const EVIDENCE_FLOOR: f64 = 0.02;
+/// The rest pose is used only when it is at least this fraction of the frames' size (a
+/// collapsed rest pose says nothing about the figure).
+const REST_MIN_SIZE: f64 = 0.25;
+
+/// Index of +Y in [`UpAxis::ALL`].
+const Y_INDEX: usize = 0;
+/// Opposite of `UpAxis::ALL[k]` is `UpAxis::ALL[(k + 3) % 6]`.
+fn opposite(k: usize) -> usize {
+    (k + 3) % 6
 }
 
-/// Detects the up axis (MOTION.md §5.3) from file-unit poses. Returns the axis, the relative
-/// margin over the runner-up, and the scores relative to the rest extent.
-fn detect_up_axis(skel: &Skeleton, poses: &[Pose]) -> (UpAxis, f64, [(UpAxis, f64); 6]) {
-    let rest = pose_points(skel, &rest_pose(skel));
-    let size = [DVec3::X, DVec3::Y, DVec3::Z]
-        .iter()
-        .map(|&d| extent_along(&rest, d))
-        .fold(0.0f64, f64::max);
-    let mut scores = up_axis_scores(skel, poses);
-    if size > 0.0 {
-        for s in &mut scores {
-            s.1 /= size;
+/// The skeleton as an undirected tree over joints then End Sites (the order of [`pose_points`]),
+/// with rest bone lengths as edge weights, for distances along the bones.
+struct BoneTree {
+    /// Neighbours and bone lengths per node.
+    adjacency: Vec<Vec<(usize, f64)>>,
+    /// The largest distance along the bones between two nodes (0 for a point-like skeleton).
+    diameter: f64,
+}
+
+impl BoneTree {
+    fn new(skel: &Skeleton) -> BoneTree {
+        let n = skel.len();
+        let mut adjacency: Vec<Vec<(usize, f64)>> = vec![Vec::new(); n];
+        let link = |adj: &mut Vec<Vec<(usize, f64)>>, a: usize, b: usize, len: f64| {
+            adj[a].push((b, len));
+            adj[b].push((a, len));
+        };
+        for (j, joint) in skel.joints().iter().enumerate() {
+            if let Some(p) = joint.parent {
+                link(&mut adjacency, j, p, joint.offset.length());
+            }
+        }
+        for (j, joint) in skel.joints().iter().enumerate() {
+            for e in &joint.end_sites {
+                adjacency.push(Vec::new());
+                let node = adjacency.len() - 1;
+                link(&mut adjacency, node, j, e.length());
+            }
+        }
+        let mut tree = BoneTree {
+            adjacency,
+            diameter: 0.0,
+        };
+        let all: Vec<usize> = (0..tree.adjacency.len()).collect();
+        tree.diameter = tree.spread(&all);
+        tree
+    }
+
+    /// Distances along the bones from `source` to every node.
+    fn distances_from(&self, source: usize) -> Vec<f64> {
+        let mut dist = vec![f64::NAN; self.adjacency.len()];
+        dist[source] = 0.0;
+        let mut stack = vec![source];
+        while let Some(u) = stack.pop() {
+            for &(v, len) in &self.adjacency[u] {
+                if dist[v].is_nan() {
+                    dist[v] = dist[u] + len;
+                    stack.push(v);
+                }
+            }
+        }
+        dist
+    }
+
+    /// Largest distance along the bones between two of `nodes`. A double sweep is exact on a
+    /// tree: the node farthest from any node of the set is an end of the set's longest path.
+    fn spread(&self, nodes: &[usize]) -> f64 {
+        let farthest = |from: usize| {
+            let d = self.distances_from(from);
+            nodes
+                .iter()
+                .map(|&k| (k, d[k]))
+                .fold(
+                    (from, 0.0f64),
+                    |best, c| if c.1 > best.1 { c } else { best },
+                )
+        };
+        match nodes.first() {
+            Some(&first) => farthest(farthest(first).0).1,
+            None => 0.0,
         }
     }
-    let mut sorted = scores;
-    // Stable sort keeps +Y first among equal scores.
-    sorted.sort_by(|a, b| b.1.total_cmp(&a.1));
-    let (best, second) = (sorted[0], sorted[1]);
-    let margin = if best.1 > 0.0 {
-        (best.1 - second.1) / best.1
-    } else {
-        0.0
-    };
-    if best.1 <= 0.0 {
-        return (UpAxis::Y, 0.0, scores);
+}
+
+/// What one view (the rest pose, or the animated frames) says about each signed axis of
+/// [`UpAxis::ALL`], averaged over its poses; lengths are fractions of each pose's largest extent.
+#[derive(Clone, Copy, Debug)]
+struct AxisEvidence {
+    /// How far the root sits above the lowest point along the axis (the §5.3 cue).
+    root_height: [f64; 6],
+    /// Spread along the bones of the points in the contact band at the bottom, over the
+    /// skeleton's diameter: ≈ 1 when distant limbs (feet) touch the floor together, ≈ 0 when the
+    /// bottom is one tip (a nose, a tail, a head).
+    contact: [f64; 6],
+    /// Mean largest extent of the poses (file units).
+    size: f64,
+}
+
+impl AxisEvidence {
+    /// Contact at the bottom minus contact at the top: the sign-asymmetric part. A thin axis has
+    /// wide bands at both ends and a bilateral axis has mirror-image ends, so both cancel.
+    fn contact_asymmetry(&self, k: usize) -> f64 {
+        self.contact[k] - self.contact[opposite(k)]
     }
-    (best.0, margin, scores)
+}
+
+/// Evidence from poses given as point sets ([`pose_points`] order); `None` when every pose is
+/// a single point.
+fn axis_evidence(tree: &BoneTree, poses: &[Vec<DVec3>]) -> Option<AxisEvidence> {
+    let mut ev = AxisEvidence {
+        root_height: [0.0; 6],
+        contact: [0.0; 6],
+        size: 0.0,
+    };
+    let mut count = 0usize;
+    let mut band = Vec::new();
+    for pts in poses {
+        let size = [DVec3::X, DVec3::Y, DVec3::Z]
+            .iter()
+            .map(|&d| extent_along(pts, d))
+            .fold(0.0f64, f64::max);
+        if size <= 0.0 {
+            continue;
+        }
+        count += 1;
+        ev.size += size;
+        for (k, ax) in UpAxis::ALL.iter().enumerate() {
+            let d = ax.direction();
+            let lowest = pts.iter().map(|p| p.dot(d)).fold(f64::INFINITY, f64::min);
+            ev.root_height[k] += (pts[0].dot(d) - lowest) / size;
+            band.clear();
+            band.extend((0..pts.len()).filter(|&i| pts[i].dot(d) - lowest <= CONTACT_BAND * size));
+            if tree.diameter > 0.0 {
+                ev.contact[k] += tree.spread(&band) / tree.diameter;
+            }
+        }
+    }
+    if count == 0 {
+        return None;
+    }
+    let n = count as f64;
+    for k in 0..6 {
+        ev.root_height[k] /= n;
+        ev.contact[k] /= n;
+    }
+    ev.size /= n;
+    Some(ev)
+}
+
+/// 0 below [`CONTACT_NONE`], 1 from [`CONTACT_FULL`], linear in between.
+fn contact_weight(asymmetry: f64) -> f64 {
+    ((asymmetry - CONTACT_NONE) / (CONTACT_FULL - CONTACT_NONE)).clamp(0.0, 1.0)
+}
+
+/// The outcome of up-axis detection.
+#[derive(Clone, Debug)]
+struct UpAxisDecision {
+    /// The chosen axis.
+    axis: UpAxis,
+    /// How far the decision is from flipping, relative: `(best − runner-up)/best`, with +Y
+    /// scored at [`UP_PRIOR`].
+    margin: f64,
+    /// Evidence per axis relative to +Y's (+Y itself is 1); a challenger needs ≥ [`UP_PRIOR`].
+    scores: [(UpAxis, f64); 6],
+}
+
+/// Combines views: a challenger's evidence is its root height times its contact weight, over
+/// +Y's root height (weighted by +Y's own contact, at least [`Y_WITHOUT_CONTACT`]); it must hold
+/// in every view, so the smallest ratio counts. `contact` is the view whose contact is trusted;
+/// `views` is not empty.
+fn decide_up_axis(views: &[AxisEvidence], contact: &AxisEvidence) -> UpAxisDecision {
+    let weights: [f64; 6] = std::array::from_fn(|k| contact_weight(contact.contact_asymmetry(k)));
+    let mut ratio = [f64::INFINITY; 6];
+    for v in views {
+        let y =
+            (v.root_height[Y_INDEX] * weights[Y_INDEX].max(Y_WITHOUT_CONTACT)).max(EVIDENCE_FLOOR);
+        for k in 0..6 {
+            ratio[k] = ratio[k].min(v.root_height[k] * weights[k] / y);
+        }
+    }
+    ratio[Y_INDEX] = 1.0;
+    let scores: [(UpAxis, f64); 6] = std::array::from_fn(|k| (UpAxis::ALL[k], ratio[k]));
+    let mut challengers: Vec<(UpAxis, f64)> = scores[1..].to_vec();
+    challengers.sort_by(|a, b| b.1.total_cmp(&a.1));
+    let (best, second) = (challengers[0], challengers[1]);
+    let (axis, margin) = if best.1 >= UP_PRIOR {
+        (best.0, (best.1 - second.1.max(UP_PRIOR)) / best.1)
+    } else {
+        (UpAxis::Y, (UP_PRIOR - best.1) / UP_PRIOR)
+    };
+    UpAxisDecision {
+        axis,
+        margin,
+        scores,
+    }
+}
+
+/// Detects the up axis (MOTION.md §5.3) from file-unit poses, with a strong prior for +Y (the
+/// BVH convention, and what Blender assumes). Another signed axis d is chosen only when, in the
+/// rest pose and averaged over the frames alike, the root sits at least [`UP_PRIOR`] times
+/// higher above the lowest point along d than along +Y, *and* the rest pose is grounded along
+/// d: distant limbs share the contact band at the bottom but not at the top. The root cue alone
+/// fails on animals whose root is at one end of a long body or on the ground; the contact cue
+/// alone fails on fish, snakes and spread wings, where the prior decides.
+///
+/// Contact comes from the rest pose (a standing bind pose; jumps and sprints have few feet
+/// down), or from the frames when the rest pose is collapsed. Also returns, when the frames
+/// alone would confidently pick another axis, that axis and its margin (e.g. a root rotation
+/// that lays a Y-up rest pose along Z).
+fn detect_up_axis(skel: &Skeleton, poses: &[Pose]) -> (UpAxisDecision, Option<(UpAxis, f64)>) {
+    let tree = BoneTree::new(skel);
+    // At most ~256 evenly spaced frames: the evidence is an average, not a per-frame property.
+    let step = poses.len().div_ceil(256).max(1);
+    let frame_points: Vec<Vec<DVec3>> = poses
+        .iter()
+        .step_by(step)
+        .map(|p| pose_points(skel, p))
+        .collect();
+    let frames = axis_evidence(&tree, &frame_points);
+    let rest = axis_evidence(&tree, &[pose_points(skel, &rest_pose(skel))])
+        .filter(|r| frames.is_none_or(|f| r.size >= REST_MIN_SIZE * f.size));
+    match (rest, frames) {
+        (Some(r), Some(f)) => {
+            let decision = decide_up_axis(&[r, f], &r);
+            let alone = decide_up_axis(&[f], &f);
+            let note = (alone.axis != decision.axis && alone.margin >= 0.2)
+                .then_some((alone.axis, alone.margin));
+            (decision, note)
+        }
+        (Some(v), None) | (None, Some(v)) => (decide_up_axis(&[v], &v), None),
+        // No extent anywhere: nothing to go on but the convention.
+        (None, None) => (
+            UpAxisDecision {
+                axis: UpAxis::Y,
+                margin: 0.0,
+                scores: UpAxis::ALL.map(|a| (a, if a == UpAxis::Y { 1.0 } else { 0.0 })),
+            },
+            None,
+        ),
+    }
 }
 
 /// Rest-pose extent along +Y (joints and End Sites) of a skeleton whose offsets are Y-up, in its
@@ -513,17 +708,28 @@ pub fn to_clip(motion: &Motion, opts: &ConvertOptions) -> Result<(Clip, Conversi
     let (up, detected, margin) = match opts.up_axis {
         Some(a) => (a, false, None),
         None => {
-            let (a, m, scores) = detect_up_axis(skel, &poses);
+            let (decision, frames_suggest) = detect_up_axis(skel, &poses);
+            let (a, m) = (decision.axis, decision.margin);
             if m < 0.2 {
-                let list: Vec<String> = scores
+                let list: Vec<String> = decision
+                    .scores
                     .iter()
                     .map(|(ax, s)| format!("{}: {s:.3}", ax.name()))
                     .collect();
                 warnings.push(Warning::general(format!(
-                    "up axis detected as {} with a margin of only {:.0}% (scores {}); set the up axis explicitly if this is wrong",
+                    "up axis detected as {} with a margin of only {:.0}% (evidence relative to +y, {UP_PRIOR} needed: {}); set the up axis explicitly if this is wrong",
                     a.name(),
                     m * 100.0,
                     list.join(", ")
+                )));
+            }
+            if let Some((other, om)) = frames_suggest {
+                warnings.push(Warning::general(format!(
+                    "up axis detected as {} from the rest pose and frames together, but the frames alone suggest {} (margin {:.0}%), e.g. a root rotation that reorients the figure; set the up axis explicitly if {} is right",
+                    a.name(),
+                    other.name(),
+                    om * 100.0,
+                    other.name()
                 )));
             }
             (a, true, Some(m))
@@ -806,6 +1012,139 @@ mod tests {
         )
     }
 
+    /// One joint of a test figure: name, parent index (parents come first), OFFSET and an
+    /// optional End Site offset.
+    type Spec = (&'static str, Option<usize>, [f64; 3], Option<[f64; 3]>);
+
+    /// BVH text for a figure: the root has 6 channels, every other joint 3, all
+    /// `Zrotation Xrotation Yrotation`; `rows` are the frame values.
+    fn figure(joints: &[Spec], rows: &[Vec<f64>]) -> String {
+        fn write(joints: &[Spec], j: usize, depth: usize, out: &mut String) {
+            let tab = "\t".repeat(depth);
+            let (name, parent, o, end) = joints[j];
+            let kind = if parent.is_none() { "ROOT" } else { "JOINT" };
+            let channels = if parent.is_none() {
+                "6 Xposition Yposition Zposition Zrotation Xrotation Yrotation"
+            } else {
+                "3 Zrotation Xrotation Yrotation"
+            };
+            out.push_str(&format!(
+                "{tab}{kind} {name}\n{tab}{{\n{tab}\tOFFSET {} {} {}\n{tab}\tCHANNELS {channels}\n",
+                o[0], o[1], o[2]
+            ));
+            if let Some(e) = end {
+                out.push_str(&format!(
+                    "{tab}\tEnd Site\n{tab}\t{{\n{tab}\t\tOFFSET {} {} {}\n{tab}\t}}\n",
+                    e[0], e[1], e[2]
+                ));
+            }
+            for c in (0..joints.len()).filter(|&c| joints[c].1 == Some(j)) {
+                write(joints, c, depth + 1, out);
+            }
+            out.push_str(&format!("{tab}}}\n"));
+        }
+        let mut text = String::from("HIERARCHY\n");
+        write(joints, 0, 0, &mut text);
+        text.push_str(&format!(
+            "MOTION\nFrames: {}\nFrame Time: 0.0333333\n",
+            rows.len()
+        ));
+        for r in rows {
+            assert_eq!(r.len(), 3 + 3 * joints.len(), "row length");
+            let v: Vec<String> = r.iter().map(|x| x.to_string()).collect();
+            text.push_str(&v.join(" "));
+            text.push('\n');
+        }
+        text
+    }
+
+    /// Y-up design coordinates (x lateral, y up, z forward) unchanged.
+    fn yup(v: [f64; 3]) -> [f64; 3] {
+        v
+    }
+
+    /// Y-up design coordinates written as a Z-up file: (x, y, z) → (x, −z, y).
+    fn zup(v: [f64; 3]) -> [f64; 3] {
+        [v[0], -v[2], v[1]]
+    }
+
+    /// A standing figure `h` tall: pelvis root, two legs down (0.1·h to each side) and a spine
+    /// up; its rest height is 0.9·h.
+    fn legs_and_spine(h: f64, axes: fn([f64; 3]) -> [f64; 3]) -> Vec<Spec> {
+        vec![
+            ("Hips", None, [0.0; 3], None),
+            (
+                "LeftLeg",
+                Some(0),
+                axes([0.1 * h, -0.25 * h, 0.0]),
+                Some(axes([0.0, -0.25 * h, 0.0])),
+            ),
+            (
+                "RightLeg",
+                Some(0),
+                axes([-0.1 * h, -0.25 * h, 0.0]),
+                Some(axes([0.0, -0.25 * h, 0.0])),
+            ),
+            (
+                "Spine",
+                Some(0),
+                axes([0.0, 0.2 * h, 0.0]),
+                Some(axes([0.0, 0.2 * h, 0.0])),
+            ),
+        ]
+    }
+
+    /// A Y-up quadruped in metres whose root is at the tail end of a 1.2 m long body (as in the
+    /// Khronos fox), facing +Z, with four 0.5 m legs and a raised head.
+    fn quadruped() -> Vec<Spec> {
+        vec![
+            ("Tail", None, [0.0; 3], None),
+            ("HindLeft", Some(0), [0.1, 0.0, 0.1], Some([0.0, -0.5, 0.0])),
+            (
+                "HindRight",
+                Some(0),
+                [-0.1, 0.0, 0.1],
+                Some([0.0, -0.5, 0.0]),
+            ),
+            ("Spine", Some(0), [0.0, 0.0, 0.5], None),
+            ("Neck", Some(3), [0.0, 0.0, 0.5], Some([0.0, 0.1, 0.2])),
+            (
+                "FrontLeft",
+                Some(4),
+                [0.1, 0.0, 0.0],
+                Some([0.0, -0.5, 0.0]),
+            ),
+            (
+                "FrontRight",
+                Some(4),
+                [-0.1, 0.0, 0.0],
+                Some([0.0, -0.5, 0.0]),
+            ),
+        ]
+    }
+
+    /// `n` frames of a figure with `joints` joints: root at `pos`, root rotation `root_rot`
+    /// (Z, X, Y degrees), other joints swinging by ±`swing` degrees about their Z axis.
+    fn rows_for(
+        joints: usize,
+        n: usize,
+        pos: [f64; 3],
+        root_rot: [f64; 3],
+        swing: f64,
+    ) -> Vec<Vec<f64>> {
+        (0..n)
+            .map(|f| {
+                let mut r = vec![pos[0] + 0.01 * f as f64, pos[1], pos[2]];
+                r.extend(root_rot);
+                for j in 1..joints {
+                    let s = if (j + f) % 2 == 0 { swing } else { -swing };
+                    r.extend([s, 0.0, 0.0]);
+                }
+                r
+            })
+            .collect()
+    }
+
     fn fk_err(a: &[Vec<DVec3>], b: &[Vec<DVec3>]) -> f64 {
         a.iter()
             .zip(b)
@@ -828,10 +1167,14 @@ mod tests {
     #[test]
     fn z_up_file_in_centimetres_becomes_y_up_metres_and_back() {
         let rows = [
-            "10 20 95 3 -4 5 10 20 30 -5 15 25",
-            "12 21 96 3.5 -4.5 5.5 15 25 35 -6 16 26",
+            vec![
+                10., 20., 95., 3., -4., 5., 10., 20., 30., 8., -9., 10., -5., 15., 25.,
+            ],
+            vec![
+                12., 21., 96., 3.5, -4.5, 5.5, 15., 25., 35., 7., -8., 9., -6., 16., 26.,
+            ],
         ];
-        let m = parse(&biped('z', 170.0, &rows));
+        let m = parse(&figure(&legs_and_spine(170.0, zup), &rows));
         let (clip, conv, warnings) = to_clip(&m, &ConvertOptions::default()).unwrap();
         println!("{conv:?} {warnings:?}");
         assert_eq!(conv.up_axis, UpAxis::Z);
@@ -843,7 +1186,7 @@ mod tests {
             clip.skeleton
                 .joint(1)
                 .offset
-                .abs_diff_eq(DVec3::new(0.0, -0.425, 0.0), 1e-12)
+                .abs_diff_eq(DVec3::new(0.17, -0.425, 0.0), 1e-12)
         );
         // FK in the working form is A·p·u of FK in the file form.
         let file = to_clip(&m, &ConvertOptions::file_units()).unwrap().0;
@@ -868,6 +1211,163 @@ mod tests {
             .map(|(a, b)| (a - b).abs())
             .fold(0.0, f64::max);
         assert!(err < 1e-9, "{err}");
+    }
+
+    #[test]
+    fn quadruped_with_root_at_the_tail_is_y_up_in_metres() {
+        let joints = quadruped();
+        let m = parse(&figure(
+            &joints,
+            &rows_for(joints.len(), 10, [0.0, 0.5, 0.0], [0.0; 3], 5.0),
+        ));
+        let (clip, conv, w) = to_clip(&m, &ConvertOptions::default()).unwrap();
+        println!("{conv:?} {w:?}");
+        // The §5.3 root cue alone points along the body: the root is 1.2 m behind the head but
+        // only 0.5 m above the feet.
+        let (d, _) = detect_up_axis(&m.skeleton, &clip.poses);
+        let tree = BoneTree::new(&m.skeleton);
+        let rest =
+            axis_evidence(&tree, &[pose_points(&m.skeleton, &rest_pose(&m.skeleton))]).unwrap();
+        let k_neg_z = UpAxis::ALL.iter().position(|&a| a == UpAxis::NegZ).unwrap();
+        assert!((rest.root_height[k_neg_z] - 1.0).abs() < 1e-12);
+        assert!((rest.root_height[Y_INDEX] - 0.5 / 1.2).abs() < 1e-12);
+        // But the four feet share the floor (contact 1 at the bottom, 0 at the head), the ends
+        // of the body are single tips, and the flanks mirror each other.
+        assert!((rest.contact_asymmetry(Y_INDEX) - 1.0).abs() < 1e-12);
+        assert!(rest.contact_asymmetry(k_neg_z).abs() < 1e-12);
+        let k_x = UpAxis::ALL.iter().position(|&a| a == UpAxis::X).unwrap();
+        assert!(
+            (rest.contact[k_x] - 1.0).abs() < 1e-12 && rest.contact_asymmetry(k_x).abs() < 1e-12
+        );
+        assert_eq!(d.axis, UpAxis::Y);
+        assert_eq!(conv.up_axis, UpAxis::Y);
+        assert_eq!(conv.up_axis_margin, Some(1.0));
+        assert!(w.iter().all(|w| !w.message.contains("up axis")), "{w:?}");
+        // Metres: the rest height (0.6 m) gives u = 1.
+        assert!((conv.height_file_units - 0.6).abs() < 1e-12);
+        assert_eq!((conv.unit_scale, conv.unit_scale_assumed), (1.0, false));
+        // An explicit axis wins over detection and is recorded as given.
+        let opts = ConvertOptions {
+            up_axis: Some(UpAxis::NegZ),
+            ..ConvertOptions::default()
+        };
+        let (_, conv, _) = to_clip(&m, &opts).unwrap();
+        assert_eq!(
+            (conv.up_axis, conv.up_axis_detected, conv.up_axis_margin),
+            (UpAxis::NegZ, false, None)
+        );
+    }
+
+    #[test]
+    fn limbless_chain_lying_flat_keeps_y() {
+        // A snake: head root, a 2 m chain along +Z at floor level, no limbs. The root is at one
+        // end (root cue: −Z); no axis shows grounded contact, so the prior decides.
+        let mut joints: Vec<Spec> = vec![("Head", None, [0.0; 3], None)];
+        let names = ["S1", "S2", "S3", "S4", "S5", "S6", "S7", "S8"];
+        for (k, name) in names.iter().enumerate() {
+            let end = (k + 1 == names.len()).then_some([0.0, 0.0, 0.25]);
+            joints.push((name, Some(k), [0.0, 0.0, 0.25], end));
+        }
+        let m = parse(&figure(
+            &joints,
+            &rows_for(joints.len(), 6, [0.0, 0.05, 0.0], [0.0; 3], 3.0),
+        ));
+        let (_, conv, w) = to_clip(&m, &ConvertOptions::default()).unwrap();
+        println!("{conv:?} {w:?}");
+        assert_eq!(conv.up_axis, UpAxis::Y);
+        assert!(conv.up_axis_margin.unwrap() >= 0.99);
+        assert!(w.iter().all(|w| !w.message.contains("up axis")), "{w:?}");
+    }
+
+    #[test]
+    fn z_up_figure_is_detected_and_y_up_figure_is_kept() {
+        for (axes, want) in [
+            (yup as fn([f64; 3]) -> [f64; 3], UpAxis::Y),
+            (zup, UpAxis::Z),
+        ] {
+            let joints = legs_and_spine(1.7, axes);
+            let pos = axes([0.0, 0.85, 0.0]);
+            let m = parse(&figure(
+                &joints,
+                &rows_for(joints.len(), 8, pos, [0.0; 3], 10.0),
+            ));
+            let (_, conv, w) = to_clip(&m, &ConvertOptions::default()).unwrap();
+            println!("{conv:?} {w:?}");
+            assert_eq!(conv.up_axis, want);
+            assert!(conv.up_axis_margin.unwrap() > 0.5);
+            assert_eq!((conv.unit_scale, conv.unit_scale_assumed), (1.0, false));
+        }
+    }
+
+    #[test]
+    fn frames_that_lay_a_y_up_rest_pose_along_z_keep_y_with_a_warning() {
+        // pybvh/bvh_test3.bvh: the rest pose stands along +Y, a root rotation of 90° about X
+        // stands every frame along +Z. The rest pose must agree for another axis to win.
+        let joints = legs_and_spine(1.7, yup);
+        let m = parse(&figure(
+            &joints,
+            &rows_for(joints.len(), 8, [0.0, 0.0, 0.85], [0.0, 90.0, 0.0], 10.0),
+        ));
+        let (_, conv, w) = to_clip(&m, &ConvertOptions::default()).unwrap();
+        println!("{conv:?} {w:?}");
+        assert_eq!(conv.up_axis, UpAxis::Y);
+        assert!(conv.up_axis_margin.unwrap() > 0.9);
+        assert!(
+            w.iter()
+                .any(|w| w.message.contains("the frames alone suggest z")),
+            "{w:?}"
+        );
+        // The same frames over a Z-up rest pose are Z-up, without that warning.
+        let joints = legs_and_spine(1.7, zup);
+        let m = parse(&figure(
+            &joints,
+            &rows_for(joints.len(), 8, [0.0, 0.0, 0.85], [0.0; 3], 10.0),
+        ));
+        let (_, conv, w) = to_clip(&m, &ConvertOptions::default()).unwrap();
+        assert_eq!(conv.up_axis, UpAxis::Z);
+        assert!(w.iter().all(|w| !w.message.contains("up axis")), "{w:?}");
+    }
+
+    /// Evidence with the given root heights and contact per axis (UpAxis::ALL order).
+    fn evidence(root: [f64; 6], contact: [f64; 6]) -> AxisEvidence {
+        AxisEvidence {
+            root_height: root,
+            contact,
+            size: 1.0,
+        }
+    }
+
+    #[test]
+    fn decision_thresholds_and_margins() {
+        // ALL = [Y, Z, X, −Y, −Z, −X]. Both Y and Z grounded (asymmetry 1).
+        let contact = [1.0, 1.0, 0.3, 0.0, 0.0, 0.3];
+        // Z's root 1.25× higher than Y's: Z wins by (1.25 − 1.2)/1.25 = 4%.
+        let v = evidence([0.4, 0.5, 0.2, 0.3, 0.3, 0.2], contact);
+        let d = decide_up_axis(&[v], &v);
+        assert_eq!(d.axis, UpAxis::Z);
+        assert!((d.margin - 0.04).abs() < 1e-12, "{}", d.margin);
+        assert!((d.scores[1].1 - 1.25).abs() < 1e-12);
+        // 1.15×: not enough to overturn +Y; margin (1.2 − 1.15)/1.2.
+        let v = evidence([0.4, 0.46, 0.2, 0.3, 0.3, 0.2], contact);
+        let d = decide_up_axis(&[v], &v);
+        assert_eq!(d.axis, UpAxis::Y);
+        assert!((d.margin - 0.05 / 1.2).abs() < 1e-12, "{}", d.margin);
+        // A second view that does not support Z vetoes it (the smallest ratio counts).
+        let a = evidence([0.4, 0.8, 0.2, 0.3, 0.3, 0.2], contact);
+        let b = evidence([0.4, 0.3, 0.2, 0.3, 0.3, 0.2], contact);
+        assert_eq!(decide_up_axis(&[a, b], &a).axis, UpAxis::Y);
+        assert_eq!(decide_up_axis(&[a], &a).axis, UpAxis::Z);
+        // Without grounded contact along Z (asymmetry 0.2 or less) even a far higher root loses.
+        let flat = [1.0, 0.4, 0.3, 0.0, 0.2, 0.3];
+        let v = evidence([0.1, 0.9, 0.2, 0.3, 0.1, 0.2], flat);
+        let d = decide_up_axis(&[v], &v);
+        assert_eq!((d.axis, d.margin), (UpAxis::Y, 1.0));
+        // +Y without contact of its own keeps half its credit: Z at 0.5 vs Y at 0.4·0.5.
+        let no_y = [0.5, 1.0, 0.3, 0.5, 0.0, 0.3];
+        let v = evidence([0.4, 0.5, 0.2, 0.3, 0.3, 0.2], no_y);
+        let d = decide_up_axis(&[v], &v);
+        assert_eq!(d.axis, UpAxis::Z);
+        assert!((d.scores[1].1 - 2.5).abs() < 1e-12);
     }
 
     #[test]

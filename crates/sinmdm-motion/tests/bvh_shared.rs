@@ -214,8 +214,11 @@ fn bvh_shared_round_trips() {
         worst_rw = worst_rw.max(rw);
 
         // file → working form → file.
-        let (clip, conv, _) =
+        let (clip, conv, conv_warnings) =
             to_clip(&m, &ConvertOptions::default()).unwrap_or_else(|e| panic!("{name}: {e}"));
+        for w in &conv_warnings {
+            println!("  {name}: conversion: {w}");
+        }
         assert_eq!(conv.translation_mode, mode);
         let back = to_motion(&clip, &m, &conv).unwrap_or_else(|e| panic!("{name}: {e}"));
         assert_eq!(

@@ -16,6 +16,7 @@ use std::time::Instant;
 pub fn run(args: BenchArgs) -> Result<()> {
     match args.what {
         BenchWhat::Step(a) => step(a),
+        BenchWhat::Run(a) => super::bench_run::run(a),
     }
 }
 

@@ -1,7 +1,9 @@
 //! One file per subcommand; `run` dispatches.
 
 mod bench;
+mod bench_run;
 mod convert;
+mod eval;
 mod generate;
 mod inspect;
 mod train;
@@ -16,6 +18,7 @@ pub fn run(command: Command) -> anyhow::Result<()> {
         Command::Train(a) => train::run(a),
         Command::Generate(a) => generate::run(a),
         Command::Bench(a) => bench::run(a),
+        Command::Eval(a) => eval::run(a),
     }
 }
 

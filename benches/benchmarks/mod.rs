@@ -1,0 +1,3 @@
+//! Criterion groups, one file per subject.
+
+pub mod unet_step;
