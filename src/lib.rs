@@ -16,11 +16,14 @@
 //! # Ok::<(), sinmdm::Error>(())
 //! ```
 
+pub mod apps;
 mod pipeline;
+pub mod stream;
 
 pub use pipeline::{
     BvhTemplate, Error, GenerateOptions, Generator, MotionMeta, PrepareOptions, Result,
     TrainingData, features_from_model, features_to_model, prepare, source_hash,
 };
 pub use sinmdm_model as model;
+pub use stream::{MotionStream, StreamFrame, StreamOptions};
 pub use sinmdm_motion as motion;

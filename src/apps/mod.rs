@@ -23,9 +23,7 @@ pub mod reference;
 
 pub use reference::{Reference, check_skeleton, encode_with_meta};
 
-use crate::pipeline::{
-    Error, GenerateOptions, Generator, Result, features_from_model, features_to_model,
-};
+use crate::pipeline::{Error, GenerateOptions, Generator, Result, features_from_model};
 use sinmdm_model::features::Features as ModelFeatures;
 use sinmdm_model::sampler::{SampleHooks, SamplerKind};
 use sinmdm_motion::Clip;
@@ -169,9 +167,4 @@ pub(crate) fn truncate(f: &ModelFeatures, frames: usize) -> Result<ModelFeatures
         data.extend_from_slice(&f.channel(ch)[..frames]);
     }
     Ok(ModelFeatures::new(c, frames, data)?)
-}
-
-/// Motion features `[F, C]` of a clip → model features, re-exported for the application files.
-pub(crate) fn to_model(f: &sinmdm_motion::metrics::Features) -> Result<ModelFeatures> {
-    features_to_model(f)
 }

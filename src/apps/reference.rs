@@ -17,7 +17,7 @@ use sinmdm_motion::metrics::Features as MotionFeatures;
 use sinmdm_motion::representation::{
     self, EncodeOptions, LayoutKind, RepresentationMeta, SLOT_WIDTH, SlotKind,
 };
-use sinmdm_motion::resample;
+use sinmdm_motion::{fk, resample};
 use sinmdm_motion::{Clip, Skeleton};
 use std::ops::Range;
 
@@ -165,6 +165,9 @@ pub struct Reference {
     pub source_frames: usize,
     /// What the model's layout could not hold.
     pub report: EncodeReport,
+    /// The ground position (x, z, metres) of the model's root joint per frame, which decoding
+    /// integrates the root velocities from.
+    pub root_path: Vec<representation::GroundPoint>,
 }
 
 impl Reference {
@@ -176,12 +179,21 @@ impl Reference {
         }
         let (resampled, report) = resample::resample(clip, meta.fps())?;
         let (features, enc) = encode_with_meta(&resampled, &meta.representation)?;
+        let root = meta.representation.root_joint();
+        let root_path = fk::world_positions(&resampled)
+            .iter()
+            .map(|p| representation::GroundPoint {
+                x: p[root].x,
+                z: p[root].z,
+            })
+            .collect();
         Ok(Reference {
             clip: resampled,
             features: features_to_model(&features)?,
             source_fps: report.source_fps,
             source_frames: report.source_frames,
             report: enc,
+            root_path,
         })
     }
 
@@ -190,10 +202,9 @@ impl Reference {
         self.features.frames()
     }
 
-    /// The root's ground position (x, z, metres) at frame `f`.
+    /// The model root's ground position (x, z, metres) at frame `f` (clamped to the last).
     pub fn ground(&self, f: usize) -> representation::GroundPoint {
-        let p = self.clip.poses[f.min(self.clip.poses.len() - 1)].translations[0];
-        representation::GroundPoint { x: p.x, z: p.z }
+        self.root_path[f.min(self.root_path.len() - 1)]
     }
 
     /// User ranges in the reference's own frames or seconds → half-open model-frame ranges.
@@ -215,6 +226,7 @@ impl Reference {
         let mut out = self.clone();
         out.features = truncate(&self.features, frames)?;
         out.clip.poses.truncate(frames);
+        out.root_path.truncate(frames);
         Ok(out)
     }
 }

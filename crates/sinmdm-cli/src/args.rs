@@ -29,6 +29,24 @@ pub enum Command {
     /// Generate new motion from a trained model.
     #[command(after_help = "Example:\n  sinmdm generate walk.model -o walk_new.bvh --seconds 10\n  sinmdm generate walk.model -o walk_new.glb --count 4")]
     Generate(GenerateArgs),
+    /// Place N different motions on a grid in ONE scene (glTF), or write them as a folder of BVH.
+    #[command(after_help = "Examples:\n  sinmdm crowd walk.model -o crowd.glb --count 16 --seconds 8\n  sinmdm crowd walk.model -o crowd --count 4 --spacing 2.5 --format bvh   # crowd/crowd_00.bvh …")]
+    Crowd(CrowdArgs),
+    /// In-betweening: keep frame ranges of a reference clip, synthesize the gaps between them.
+    #[command(after_help = "Examples:\n  sinmdm inbetween walk.model --ref walk.bvh -o inb.bvh --keep 0-1.0s,3.0s-end\n  sinmdm inbetween walk.model --ref other_walk.bvh -o inb.glb   # keeps the first and last quarter\n\nRanges are START-END with END excluded, in the reference's own frames (0-30,60-end) or in\nseconds (0-1.0s,3.0s-end); 'end' is the last frame. The output is written at the model's\nframe rate.")]
+    Inbetween(InbetweenArgs),
+    /// Expansion: synthesize motion before and/or after a reference clip, keeping the clip.
+    #[command(after_help = "Examples:\n  sinmdm expand walk.model --ref walk.bvh -o longer.bvh --before 2s --after 2s\n  sinmdm expand walk.model --ref walk.bvh -o lead_in.bvh --before 45   # 45 model frames\n\nWithout --before/--after, 15% of the reference's length is added on each side.")]
+    Expand(ExpandArgs),
+    /// Spatial composition: chosen joints follow a reference clip, the model synthesizes the rest.
+    #[command(after_help = "Examples:\n  sinmdm compose walk.model --ref wave.bvh -o wave_walk.bvh --joints 'Spine*,Neck,Head,*Arm*,*Hand*'\n  sinmdm compose walk.model --ref wave.bvh -o out.bvh --joints upper-body --keep 0-0.5s\n  sinmdm compose walk.model --ref path.bvh -o out.bvh --trajectory\n\nJoints are names, globs (* and ?, case-insensitive) or the presets upper-body / lower-body\n(derived from the skeleton: the hip branches with and without contact joints).")]
+    Compose(ComposeArgs),
+    /// Harmonization / style transfer (ILVR): the content's coarse motion in the model's style.
+    #[command(after_help = "Examples:\n  sinmdm harmonize --style zombie.model --content walk.bvh -o zombie_walk.bvh\n  sinmdm harmonize --style walk.model --content wave.bvh -o out.bvh --joints '*Arm*' --keep 1s-3s\n\nWith neither --keep nor --joints the whole content is transferred. With them, that part of the\ncontent is pasted onto a motion of the model and the result harmonized.")]
+    Harmonize(HarmonizeArgs),
+    /// Draw a clip as a stick figure: an animated GIF or a PNG contact sheet.
+    #[command(after_help = "Examples:\n  sinmdm render data/cmu_12_01_walk.bvh -o walk.gif\n  sinmdm render walk.bvh -o sheet.png --frames 8\n  sinmdm render walk.bvh --compare out_00.bvh out_01.bvh -o compare.gif --view side")]
+    Render(RenderArgs),
     /// Time one training step and one sampling step (compare with shared/bench/pytorch_step.py).
     #[command(after_help = "Example:\n  sinmdm bench step --batch 64 --frames 128 --channels 174 --json")]
     Bench(BenchArgs),
@@ -71,6 +89,10 @@ pub struct InspectArgs {
     /// Contact joints by name (comma-separated); default: detected.
     #[arg(long, value_delimiter = ',')]
     pub contact_joints: Vec<String>,
+    /// Write our forward kinematics of every frame to this JSON file instead of the report
+    /// (BVH: file units and axes, all frames; .glb/.gltf input: metres, Y-up).
+    #[arg(long, value_name = "OUT.json")]
+    pub fk_json: Option<PathBuf>,
 }
 
 /// Output format of motion files.
@@ -153,6 +175,9 @@ pub struct TrainArgs {
     /// Network width (default: the preset's).
     #[arg(long)]
     pub width: Option<usize>,
+    /// Train on random crops of N frames (default: the preset's; `0` = the whole clip).
+    #[arg(long)]
+    pub crop: Option<usize>,
     /// Model frame rate: a number or `native`.
     #[arg(long, default_value = "30")]
     pub fps: String,
@@ -220,6 +245,9 @@ pub struct GenerateArgs {
     /// Compute device.
     #[arg(long, value_enum, default_value = "cpu")]
     pub device: DeviceArg,
+    /// Also write a stick-figure GIF of the motion(s) next to the output (`OUT.gif`).
+    #[arg(long)]
+    pub preview: bool,
 }
 
 /// `sinmdm bench`
@@ -360,4 +388,202 @@ pub struct BenchRunArgs {
     /// Compute device.
     #[arg(long, value_enum, default_value = "cpu")]
     pub device: DeviceArg,
+}
+
+/// `sinmdm render`
+#[derive(Debug, Args)]
+pub struct RenderArgs {
+    /// The clip to draw (.bvh, .glb or .gltf).
+    pub input: PathBuf,
+    /// The image to write: .gif (animation) or .png (contact sheet).
+    #[arg(short, long)]
+    pub output: PathBuf,
+    /// More clips to draw side by side, at the same scale.
+    #[arg(long, num_args = 1..)]
+    pub compare: Vec<PathBuf>,
+    /// Camera: auto (side-on to the travel, or three-quarter front), front (+Z), side (+X), top.
+    #[arg(long, default_value = "auto")]
+    pub view: String,
+    /// Camera azimuth, degrees (0: from +Z, 90: from +X); overrides that of --view.
+    #[arg(long, allow_negative_numbers = true)]
+    pub azimuth: Option<f64>,
+    /// Camera elevation, degrees (90: from above); overrides that of --view.
+    #[arg(long, allow_negative_numbers = true)]
+    pub elevation: Option<f64>,
+    /// Contact sheet of N evenly spaced frames (.png output; default 8).
+    #[arg(long)]
+    pub frames: Option<usize>,
+    /// Image width, pixels (default: follows the motion's aspect ratio).
+    #[arg(long)]
+    pub width: Option<u32>,
+    /// Image height, pixels (default: 320 per GIF panel, 260 per sheet row).
+    #[arg(long)]
+    pub height: Option<u32>,
+    /// GIF frame rate (default: the clip's, or a whole fraction of it up to 50 fps).
+    #[arg(long)]
+    pub fps: Option<f64>,
+    /// glTF input: which animation (index; default the first).
+    #[arg(long)]
+    pub animation: Option<usize>,
+    /// How BVH input is read.
+    #[command(flatten)]
+    pub clip_args: ClipArgs,
+}
+
+/// Sampling and output settings shared by the application commands.
+#[derive(Debug, Args, Clone)]
+pub struct SampleArgs {
+    /// Random seed.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Sampler.
+    #[arg(long, value_enum, default_value = "ddim")]
+    pub sampler: SamplerArg,
+    /// Denoising steps (default: 50 for ddim, 1000 for ddpm).
+    #[arg(long)]
+    pub steps: Option<usize>,
+    /// Output format: bvh, glb or gltf (default: from the extension).
+    #[arg(long, value_enum)]
+    pub format: Option<Format>,
+    /// Compute device.
+    #[arg(long, value_enum, default_value = "cpu")]
+    pub device: DeviceArg,
+}
+
+/// `sinmdm crowd`
+#[derive(Debug, Args)]
+pub struct CrowdArgs {
+    /// The model file.
+    pub model: PathBuf,
+    /// The scene to write (.glb/.gltf), or with --format bvh a folder of BVH files.
+    #[arg(short, long)]
+    pub output: PathBuf,
+    /// Number of members.
+    #[arg(long)]
+    pub count: usize,
+    /// Grid spacing in metres (default: 1.2 × the body's rest height).
+    #[arg(long)]
+    pub spacing: Option<f64>,
+    /// Length in seconds (default: the training clip's length).
+    #[arg(long, conflicts_with = "frames")]
+    pub seconds: Option<f64>,
+    /// Length in frames at the model frame rate.
+    #[arg(long)]
+    pub frames: Option<usize>,
+    /// Seed, sampler, format, device.
+    #[command(flatten)]
+    pub sample: SampleArgs,
+}
+
+/// `sinmdm inbetween`
+#[derive(Debug, Args)]
+pub struct InbetweenArgs {
+    /// The model file.
+    pub model: PathBuf,
+    /// The reference clip (BVH, the model's skeleton).
+    #[arg(long = "ref", value_name = "REF.bvh")]
+    pub reference: PathBuf,
+    /// The file to write (.bvh, .glb or .gltf); with --count > 1 and BVH, a number is appended.
+    #[arg(short, long)]
+    pub output: PathBuf,
+    /// Frame ranges kept from the reference (default: the first and last quarter).
+    #[arg(long, value_name = "RANGES")]
+    pub keep: Option<String>,
+    /// Number of results.
+    #[arg(long, default_value_t = 1)]
+    pub count: usize,
+    /// Seed, sampler, format, device.
+    #[command(flatten)]
+    pub sample: SampleArgs,
+    /// How the reference is read (default: the model's units and axes).
+    #[command(flatten)]
+    pub clip_args: ClipArgs,
+}
+
+/// `sinmdm expand`
+#[derive(Debug, Args)]
+pub struct ExpandArgs {
+    /// The model file.
+    pub model: PathBuf,
+    /// The reference clip (BVH, the model's skeleton).
+    #[arg(long = "ref", value_name = "REF.bvh")]
+    pub reference: PathBuf,
+    /// The file to write (.bvh, .glb or .gltf); with --count > 1 and BVH, a number is appended.
+    #[arg(short, long)]
+    pub output: PathBuf,
+    /// Motion to add before the reference: seconds (2s) or model frames (60).
+    #[arg(long, value_name = "LENGTH")]
+    pub before: Option<String>,
+    /// Motion to add after the reference: seconds (2s) or model frames (60).
+    #[arg(long, value_name = "LENGTH")]
+    pub after: Option<String>,
+    /// Number of results.
+    #[arg(long, default_value_t = 1)]
+    pub count: usize,
+    /// Seed, sampler, format, device.
+    #[command(flatten)]
+    pub sample: SampleArgs,
+    /// How the reference is read (default: the model's units and axes).
+    #[command(flatten)]
+    pub clip_args: ClipArgs,
+}
+
+/// `sinmdm compose`
+#[derive(Debug, Args)]
+pub struct ComposeArgs {
+    /// The model file.
+    pub model: PathBuf,
+    /// The reference clip (BVH, the model's skeleton).
+    #[arg(long = "ref", value_name = "REF.bvh")]
+    pub reference: PathBuf,
+    /// The file to write (.bvh, .glb or .gltf); with --count > 1 and BVH, a number is appended.
+    #[arg(short, long)]
+    pub output: PathBuf,
+    /// Joints that follow the reference: names, globs or upper-body / lower-body.
+    #[arg(long, value_name = "JOINTS")]
+    pub joints: Option<String>,
+    /// Frame ranges taken whole from the reference.
+    #[arg(long, value_name = "RANGES")]
+    pub keep: Option<String>,
+    /// Keep the reference's root path (root rotation and ground velocity).
+    #[arg(long)]
+    pub trajectory: bool,
+    /// Number of results.
+    #[arg(long, default_value_t = 1)]
+    pub count: usize,
+    /// Seed, sampler, format, device.
+    #[command(flatten)]
+    pub sample: SampleArgs,
+    /// How the reference is read (default: the model's units and axes).
+    #[command(flatten)]
+    pub clip_args: ClipArgs,
+}
+
+/// `sinmdm harmonize`
+#[derive(Debug, Args)]
+pub struct HarmonizeArgs {
+    /// The model trained on the style clip.
+    #[arg(long, value_name = "MODEL")]
+    pub style: PathBuf,
+    /// The content clip (BVH, the model's skeleton).
+    #[arg(long, value_name = "CONTENT.bvh")]
+    pub content: PathBuf,
+    /// The file to write (.bvh, .glb or .gltf); with --count > 1 and BVH, a number is appended.
+    #[arg(short, long)]
+    pub output: PathBuf,
+    /// Partial: frame ranges of the content to harmonize.
+    #[arg(long, value_name = "RANGES")]
+    pub keep: Option<String>,
+    /// Partial: joints of the content to harmonize (names, globs, upper-body / lower-body).
+    #[arg(long, value_name = "JOINTS")]
+    pub joints: Option<String>,
+    /// Number of results.
+    #[arg(long, default_value_t = 1)]
+    pub count: usize,
+    /// Seed, sampler, format, device.
+    #[command(flatten)]
+    pub sample: SampleArgs,
+    /// How the content is read (default: the model's units and axes).
+    #[command(flatten)]
+    pub clip_args: ClipArgs,
 }

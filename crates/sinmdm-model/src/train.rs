@@ -59,6 +59,11 @@ pub struct TrainConfig {
     pub checkpoint_every: usize,
     /// Weight of the smoothness loss (MODEL.md §4.3); only 0 is supported so far.
     pub smooth_weight: f64,
+    /// Train on random crops of this many frames (each batch item its own crop) instead of the
+    /// whole clip; `None` is the reference (whole clip). The receptive field is 23 frames, so
+    /// crops of a few times that see every motif while costing a fraction of the clip.
+    #[serde(default)]
+    pub crop: Option<usize>,
 }
 
 impl TrainConfig {
@@ -75,6 +80,7 @@ impl TrainConfig {
             seed: 10,
             checkpoint_every: 5_000,
             smooth_weight: 0.0,
+            crop: None,
         }
     }
 
@@ -93,6 +99,7 @@ impl TrainConfig {
             seed: 10,
             checkpoint_every: 0,
             smooth_weight: 0.0,
+            crop: None,
         }
     }
 
@@ -109,6 +116,7 @@ impl TrainConfig {
             seed: 10,
             checkpoint_every: 500,
             smooth_weight: 0.0,
+            crop: None,
         }
     }
 
@@ -136,6 +144,11 @@ impl TrainConfig {
                 "smooth_weight must be ≥ 0, got {}",
                 self.smooth_weight
             )));
+        }
+        if let Some(c) = self.crop
+            && c < 8
+        {
+            return Err(Error::Config(format!("crop must be at least 8 frames, got {c}")));
         }
         if self.smooth_weight > 0.0 {
             return Err(Error::Unsupported(
@@ -313,7 +326,28 @@ impl Trainer {
         } else {
             data.clone()
         };
-        let (b, w) = (self.config.batch, x0.frames());
+        let b = self.config.batch;
+        // With a crop, every item gets its own window (an even length, so no pad frame).
+        let crop = self
+            .config
+            .crop
+            .map(|n| n.min(x0.frames()) & !1)
+            .filter(|&n| n >= 2 && n < x0.frames());
+        let w = crop.unwrap_or(x0.frames());
+        let x0_host = match crop {
+            None => x0.into_data(),
+            Some(n) => {
+                let (f, src) = (x0.frames(), x0.data());
+                let mut out = Vec::with_capacity(b * c * n);
+                for _ in 0..b {
+                    let start = self.rng.random_range(0..=f - n);
+                    for ch in 0..c {
+                        out.extend_from_slice(&src[ch * f + start..ch * f + start + n]);
+                    }
+                }
+                out
+            }
+        };
         let steps: Vec<usize> = (0..b)
             .map(|_| self.rng.random_range(0..DIFFUSION_STEPS))
             .collect();
@@ -321,8 +355,12 @@ impl Trainer {
         let backend_seed: u64 = self.rng.random();
         self.device.seed(backend_seed);
 
-        let x0 = Tensor::<3>::from_data(TensorData::new(x0.into_data(), [1, c, w]), &self.device)
-            .repeat_dim(0, b);
+        let x0 = if crop.is_some() {
+            Tensor::<3>::from_data(TensorData::new(x0_host, [b, c, w]), &self.device)
+        } else {
+            Tensor::<3>::from_data(TensorData::new(x0_host, [1, c, w]), &self.device)
+                .repeat_dim(0, b)
+        };
         let noise = Tensor::<3>::from_data(TensorData::new(noise, [b, c, w]), &self.device);
         let x_t = self.schedule.q_sample(x0.clone(), &steps, noise)?;
         let t = Tensor::<1, Int>::from_data(

@@ -318,8 +318,10 @@ pub fn render_sheet(clips: &[&Clip], n: usize, opts: &RenderOptions) -> Result<I
     let size = bounds.iter().fold(DVec2::ZERO, |s, b| s.max(b.size(floor)));
     let (cols, rows) = if figs.len() == 1 {
         let aspect = f64::from(auto_width(size, 1000)) / 1000.0;
-        // About 16:9 overall.
-        let cols = ((1.8 * n as f64 / aspect).sqrt().round() as usize).clamp(1, n);
+        // About 16:9 overall, with as few empty cells as the row count allows.
+        let target = ((1.8 * n as f64 / aspect).sqrt().round() as usize).clamp(1, n);
+        let rows = ((n as f64 / target as f64).round() as usize).max(1);
+        let cols = n.div_ceil(rows);
         (cols, n.div_ceil(cols))
     } else {
         (n, figs.len())
@@ -365,4 +367,218 @@ pub fn write_gif(path: &Path, clips: &[&Clip], opts: &RenderOptions) -> Result<(
 /// Renders a contact sheet of `n` frames as a PNG file.
 pub fn write_sheet(path: &Path, clips: &[&Clip], n: usize, opts: &RenderOptions) -> Result<()> {
     write_atomic(path, &render_sheet(clips, n, opts)?.to_png()?)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::motion::Pose;
+    use crate::skeleton::{Channel, Joint, Skeleton};
+    use glam::{DQuat, DVec3};
+
+    /// A 1.7 m stick person (metres, Y-up, facing +Z) that stands still for `still` frames and
+    /// then walks along +X at 1.2 m/s swinging its legs; 30 fps.
+    fn walker(frames: usize, still: usize, size: f64) -> Clip {
+        let j = |name: &str, parent: Option<usize>, o: [f64; 3], ends: Vec<DVec3>| Joint {
+            name: name.into(),
+            parent,
+            offset: DVec3::from(o) * size,
+            channels: vec![Channel::Zrotation, Channel::Xrotation, Channel::Yrotation],
+            end_sites: ends.into_iter().map(|e| e * size).collect(),
+        };
+        let skeleton = Skeleton::new(vec![
+            j("Hips", None, [0.0, 0.95, 0.0], vec![]),
+            j("Spine", Some(0), [0.0, 0.3, 0.0], vec![]),
+            j("Neck", Some(1), [0.0, 0.25, 0.0], vec![]),
+            j("Head", Some(2), [0.0, 0.08, 0.0], vec![DVec3::new(0.0, 0.12, 0.0)]),
+            j("LeftUpLeg", Some(0), [0.1, -0.05, 0.0], vec![]),
+            j("LeftLeg", Some(4), [0.0, -0.45, 0.0], vec![]),
+            j("LeftFoot", Some(5), [0.0, -0.42, 0.0], vec![DVec3::new(0.0, -0.03, 0.12)]),
+            j("RightUpLeg", Some(0), [-0.1, -0.05, 0.0], vec![]),
+            j("RightLeg", Some(7), [0.0, -0.45, 0.0], vec![]),
+            j("RightFoot", Some(8), [0.0, -0.42, 0.0], vec![DVec3::new(0.0, -0.03, 0.12)]),
+            j("LeftArm", Some(2), [0.18, 0.0, 0.0], vec![DVec3::new(0.0, -0.55, 0.0)]),
+            j("RightArm", Some(2), [-0.18, 0.0, 0.0], vec![DVec3::new(0.0, -0.55, 0.0)]),
+        ])
+        .unwrap();
+        let poses = (0..frames)
+            .map(|f| {
+                let walking = f.saturating_sub(still) as f64 / 30.0;
+                let swing = if f < still { 0.0 } else { 0.5 * (walking * 2.0 * std::f64::consts::PI).sin() };
+                let mut rotations = vec![DQuat::IDENTITY; skeleton.len()];
+                rotations[4] = DQuat::from_rotation_x(swing);
+                rotations[7] = DQuat::from_rotation_x(-swing);
+                rotations[10] = DQuat::from_rotation_x(-swing);
+                rotations[11] = DQuat::from_rotation_x(swing);
+                let mut translations: Vec<DVec3> = skeleton.joints().iter().map(|j| j.offset).collect();
+                translations[0] = DVec3::new(0.0, 0.95 * size, 1.2 * walking * size);
+                Pose {
+                    rotations,
+                    translations,
+                }
+            })
+            .collect();
+        Clip {
+            skeleton,
+            poses,
+            frame_time: 1.0 / 30.0,
+        }
+    }
+
+    fn close(a: draw::Rgb, b: draw::Rgb, tol: i32) -> bool {
+        (0..3).all(|i| (i32::from(a[i]) - i32::from(b[i])).abs() <= tol)
+    }
+
+    /// Bounding box (x0, y0, x1, y1) of pixels that are none of the background colours.
+    fn ink_box(img: &Image, x_range: std::ops::Range<u32>) -> (u32, u32, u32, u32) {
+        let bar = (f64::from(img.height()) * 0.012).clamp(2.0, 5.0).ceil() as u32 + 1;
+        let (mut x0, mut y0, mut x1, mut y1) = (u32::MAX, u32::MAX, 0, 0);
+        for y in 0..img.height() - bar {
+            for x in x_range.clone() {
+                let p = img.pixel(x, y).unwrap();
+                let paper = [draw::BACKGROUND, draw::GRID, draw::SHADOW].iter().any(|c| close(p, *c, 40));
+                if !paper {
+                    x0 = x0.min(x);
+                    x1 = x1.max(x);
+                    y0 = y0.min(y);
+                    y1 = y1.max(y);
+                }
+            }
+        }
+        (x0, y0, x1, y1)
+    }
+
+    fn count(img: &Image, c: draw::Rgb) -> usize {
+        let mut n = 0;
+        for y in 0..img.height() {
+            for x in 0..img.width() {
+                n += usize::from(close(img.pixel(x, y).unwrap(), c, 10));
+            }
+        }
+        n
+    }
+
+    #[test]
+    fn in_place_figure_is_upright_and_fills_the_frame() {
+        let clip = walker(20, 20, 1.0);
+        let opts = RenderOptions {
+            view: Some(View::FRONT),
+            height: Some(200),
+            ..RenderOptions::default()
+        };
+        let img = render_still(&[&clip], 0.0, &opts).unwrap();
+        assert_eq!(img.height(), 200);
+        let (x0, y0, x1, y1) = ink_box(&img, 0..img.width());
+        let fill = f64::from(y1 - y0) / 200.0;
+        println!("ink box x {x0}..{x1}, y {y0}..{y1}: {:.0}% of the height", 100.0 * fill);
+        assert!(fill > 0.8, "the figure fills {fill} of the height");
+        // The head (white circle) sits at the top, the feet at the bottom.
+        let (mut sum, mut n) = (0u64, 0u64);
+        for y in 0..img.height() {
+            for x in 0..img.width() {
+                if img.pixel(x, y) == Some(draw::HEAD) {
+                    sum += u64::from(y);
+                    n += 1;
+                }
+            }
+        }
+        assert!(n > 20, "no head drawn");
+        let head_y = sum as f64 / n as f64;
+        assert!(head_y < f64::from(y0) + 0.15 * f64::from(y1 - y0), "head at y {head_y}");
+        // Front view of a body facing +Z: its left (blue) is on the right of the image.
+        let mean_x = |c: draw::Rgb| {
+            let (mut s, mut k) = (0.0, 0.0);
+            for y in 0..img.height() {
+                for x in 0..img.width() {
+                    if close(img.pixel(x, y).unwrap(), c, 10) {
+                        s += f64::from(x);
+                        k += 1.0;
+                    }
+                }
+            }
+            s / k
+        };
+        assert!(mean_x(draw::LEFT) > mean_x(draw::RIGHT) + 10.0);
+    }
+
+    #[test]
+    fn contacts_show_only_while_in_contact() {
+        let clip = walker(40, 10, 1.0);
+        let opts = RenderOptions {
+            view: Some(View::SIDE),
+            height: Some(160),
+            contact_joints: Some(vec![6, 9]),
+            ..RenderOptions::default()
+        };
+        let standing = render_still(&[&clip], 5.0 / 30.0, &opts).unwrap();
+        let walking = render_still(&[&clip], 17.0 / 30.0, &opts).unwrap();
+        let (a, b) = (count(&standing, draw::CONTACT), count(&walking, draw::CONTACT));
+        println!("contact pixels: standing {a}, walking {b}");
+        assert!(a > 20 && b == 0, "standing {a}, walking {b}");
+    }
+
+    #[test]
+    fn compare_panels_share_one_scale() {
+        let small = walker(20, 20, 1.0);
+        let big = walker(20, 20, 2.0);
+        let opts = RenderOptions {
+            view: Some(View::FRONT),
+            height: Some(200),
+            ..RenderOptions::default()
+        };
+        let same = render_still(&[&small, &small], 0.0, &opts).unwrap();
+        let w = same.width() / 2;
+        let left: Vec<_> = (0..w).map(|x| same.pixel(x, 100)).collect();
+        let right: Vec<_> = (w..2 * w).map(|x| same.pixel(x, 100)).collect();
+        assert_eq!(left[5..w as usize - 5], right[5..w as usize - 5]);
+        let img = render_still(&[&small, &big], 0.0, &opts).unwrap();
+        let w = img.width() / 2;
+        let (_, s0, _, s1) = ink_box(&img, 3..w - 3);
+        let (_, b0, _, b1) = ink_box(&img, w + 3..2 * w - 3);
+        let ratio = f64::from(b1 - b0) / f64::from(s1 - s0);
+        println!("small {}, big {} px tall: ratio {ratio:.3}", s1 - s0, b1 - b0);
+        assert!((ratio - 2.0).abs() < 0.12, "{ratio}");
+    }
+
+    #[test]
+    fn gif_plays_at_the_clip_rate() {
+        let clip = walker(45, 0, 1.0);
+        let bytes = render_gif(&[&clip], &RenderOptions { height: Some(64), ..RenderOptions::default() }).unwrap();
+        let mut o = gif::DecodeOptions::new();
+        o.set_color_output(gif::ColorOutput::Indexed);
+        let mut d = o.read_info(&bytes[..]).unwrap();
+        let (mut frames, mut total) = (0, 0u32);
+        while let Some(f) = d.read_next_frame().unwrap() {
+            frames += 1;
+            total += u32::from(f.delay);
+        }
+        println!("{frames} GIF frames, {total} cs for 45 frames at 30 fps");
+        assert_eq!(frames, 45);
+        assert_eq!(total, 150);
+        // 120 fps plays every third frame (40 fps), 24 fps every frame.
+        assert!((gif_frame_time(1.0 / 120.0, None).unwrap() - 1.0 / 40.0).abs() < 1e-12);
+        assert!((gif_frame_time(1.0 / 24.0, None).unwrap() - 1.0 / 24.0).abs() < 1e-12);
+        assert!(gif_frame_time(1.0 / 30.0, Some(0.0)).is_err());
+    }
+
+    #[test]
+    fn sheet_layout_and_frames() {
+        assert_eq!(sheet_frames(100, 5), vec![0, 25, 50, 74, 99]);
+        assert_eq!(sheet_frames(1, 3), vec![0, 0, 0]);
+        let clip = walker(60, 0, 1.0);
+        let opts = RenderOptions {
+            height: Some(300),
+            width: Some(800),
+            ..RenderOptions::default()
+        };
+        let one = render_sheet(&[&clip], 8, &opts).unwrap();
+        let two = render_sheet(&[&clip, &clip], 4, &opts).unwrap();
+        println!("sheet {}×{}, compare sheet {}×{}", one.width(), one.height(), two.width(), two.height());
+        assert!(one.width() <= 800 && one.width() > 780 && one.height() <= 300 && one.height() >= 290);
+        assert_eq!(two.width(), 800);
+        assert_eq!(two.height(), 300);
+        assert!(render_sheet(&[&clip], 0, &opts).is_err());
+        assert!(render_sheet(&[], 4, &opts).is_err());
+        assert!(!one.to_png().unwrap().is_empty());
+    }
 }

@@ -1034,6 +1034,32 @@ mod tests {
     }
 
     #[test]
+    fn mixamo_absorbs_a_dropped_root_above_hips() {
+        // An `Armature` root above Hips (as Blender exports): Hips becomes the model root and its
+        // world transform is kept exactly.
+        let mut js = vec![joint("Armature", None, [0.0, 0.0, 0.0], true)];
+        for j in mixamo_skeleton(false).joints() {
+            js.push(Joint {
+                parent: Some(j.parent.map_or(0, |p| p + 1)),
+                ..j.clone()
+            });
+        }
+        let clip = animate(Skeleton::new(js).unwrap(), 30, &[]);
+        let opts = EncodeOptions {
+            layout: LayoutKind::Mixamo,
+            ..EncodeOptions::default()
+        };
+        let (features, meta) = encode(&clip, &opts).unwrap();
+        assert_eq!(meta.channels(), 174);
+        assert_eq!(meta.root_joint(), 1);
+        let (back, _) = decode(&features, &meta).unwrap();
+        let kept = &meta.reduction.as_ref().unwrap().kept;
+        let pairs: Vec<(usize, usize)> = kept.iter().map(|&j| (j, j)).collect();
+        let err = assert_fk_close(&clip, &back, &pairs, 1e-4 * 1.7);
+        println!("mixamo with a dropped root: max FK error {err:.3e} m");
+    }
+
+    #[test]
     fn mixamo_rejects_missing_and_between_joints() {
         let mut js = mixamo_skeleton(false).joints().to_vec();
         let i = js

@@ -8,6 +8,9 @@
 //!   The root is always absolute, so its OFFSET is ignored on the axes it has channels for.
 //! * **Up axis**: conjugation by the rotation A taking the file's up direction to +Y:
 //!   `o′ = A·o`, `R′ = A·R·Aᵀ`, `t′ = A·t`. For Z-up, `A = R_x(−90°)`, (x, y, z) → (x, z, −y).
+//! * **Up-axis detection** (`auto`): +Y unless the root-height cue of §5.3 and ground contact
+//!   (distant limbs sharing the bottom of the rest pose) agree on another axis, in the rest pose
+//!   and over the frames alike; see `detect_up_axis`.
 //! * **Units**: u metres per file unit; offsets and translations are multiplied by u.
 //!
 //! [`to_motion`] inverts all of it using the [`Conversion`] record and the source file as template
@@ -380,6 +383,10 @@ const EVIDENCE_FLOOR: f64 = 0.02;
 /// collapsed rest pose says nothing about the figure).
 const REST_MIN_SIZE: f64 = 0.25;
 
+/// The frames alone must favour another axis by this margin to earn a warning: weaker
+/// disagreements are common (folded wings, a sprint's lean) and mean nothing.
+const FRAMES_NOTE_MARGIN: f64 = 0.6;
+
 /// Index of +Y in [`UpAxis::ALL`].
 const Y_INDEX: usize = 0;
 /// Opposite of `UpAxis::ALL[k]` is `UpAxis::ALL[(k + 3) % 6]`.
@@ -584,8 +591,8 @@ fn decide_up_axis(views: &[AxisEvidence], contact: &AxisEvidence) -> UpAxisDecis
 ///
 /// Contact comes from the rest pose (a standing bind pose; jumps and sprints have few feet
 /// down), or from the frames when the rest pose is collapsed. Also returns, when the frames
-/// alone would confidently pick another axis, that axis and its margin (e.g. a root rotation
-/// that lays a Y-up rest pose along Z).
+/// alone would pick another axis by a margin of at least [`FRAMES_NOTE_MARGIN`], that axis and
+/// its margin (e.g. a root rotation that lays a Y-up rest pose along Z).
 fn detect_up_axis(skel: &Skeleton, poses: &[Pose]) -> (UpAxisDecision, Option<(UpAxis, f64)>) {
     let tree = BoneTree::new(skel);
     // At most ~256 evenly spaced frames: the evidence is an average, not a per-frame property.
@@ -602,7 +609,7 @@ fn detect_up_axis(skel: &Skeleton, poses: &[Pose]) -> (UpAxisDecision, Option<(U
         (Some(r), Some(f)) => {
             let decision = decide_up_axis(&[r, f], &r);
             let alone = decide_up_axis(&[f], &f);
-            let note = (alone.axis != decision.axis && alone.margin >= 0.2)
+            let note = (alone.axis != decision.axis && alone.margin >= FRAMES_NOTE_MARGIN)
                 .then_some((alone.axis, alone.margin));
             (decision, note)
         }
@@ -634,12 +641,13 @@ pub fn skeleton_height(skeleton: &Skeleton) -> f64 {
 
 /// Height H (file units) along `up` used by the unit heuristic: the rest pose, or frame 0 when the
 /// rest pose is degenerate (below 20% of its largest extent along up), or else the largest
-/// extent (creatures that lie flat). The flag says whether a fallback was used.
+/// extent (creatures that lie flat). Also returns which fallback was used, if any, and whether H
+/// is then a body length rather than a height.
 fn heuristic_height(
     skel: &Skeleton,
     first: Option<&Pose>,
     up: DVec3,
-) -> (f64, Option<&'static str>) {
+) -> (f64, Option<&'static str>, bool) {
     let rest = pose_points(skel, &rest_pose(skel));
     let emax = [DVec3::X, DVec3::Y, DVec3::Z]
         .iter()
@@ -647,17 +655,18 @@ fn heuristic_height(
         .fold(0.0f64, f64::max);
     let h = extent_along(&rest, up);
     if h >= 0.2 * emax {
-        return (h, None);
+        return (h, None, false);
     }
     if let Some(p) = first {
         let h0 = extent_along(&pose_points(skel, p), up);
         if h0 >= 0.2 * emax {
-            return (h0, Some("frame 0 (the rest pose is flat along up)"));
+            return (h0, Some("frame 0 (the rest pose is flat along up)"), false);
         }
     }
     (
         emax,
         Some("the largest rest extent (the skeleton is flat along up)"),
+        true,
     )
 }
 
@@ -736,16 +745,18 @@ pub fn to_clip(motion: &Motion, opts: &ConvertOptions) -> Result<(Clip, Conversi
         }
     };
 
-    let (height, fallback) = heuristic_height(skel, poses.first(), up.direction());
+    let (height, fallback, is_length) = heuristic_height(skel, poses.first(), up.direction());
     if let Some(why) = fallback {
         warnings.push(Warning::general(format!(
             "height for the unit heuristic taken from {why}: {height:.4} file units"
         )));
     }
+    // A flat creature's length is judged against body lengths (a 4 m snake), not heights.
+    let max_metres = if is_length { 10.0 } else { 3.0 };
     let (u, assumed) = match opts.unit_scale {
         Some(u) => (u, false),
-        None if (0.3..=3.0).contains(&height) => (1.0, false),
-        None if (100.0..=300.0).contains(&height) => (0.01, false),
+        None if (0.3..=max_metres).contains(&height) => (1.0, false),
+        None if (100.0..=100.0 * max_metres).contains(&height) => (0.01, false),
         None if height > 0.0 => {
             let u = 1.7 / height;
             warnings.push(Warning::general(format!(
@@ -1123,22 +1134,24 @@ mod tests {
         ]
     }
 
-    /// `n` frames of a figure with `joints` joints: root at `pos`, root rotation `root_rot`
-    /// (Z, X, Y degrees), other joints swinging by ±`swing` degrees about their Z axis.
+    /// `n` frames of a figure with `joints` joints: root at `pos` (drifting along x), root
+    /// rotation `root_rot` (Z, X, Y degrees), every other joint alternating by ±`swing.1` degrees
+    /// on its rotation channel `swing.0` (0 = Z, 1 = X, 2 = Y).
     fn rows_for(
         joints: usize,
         n: usize,
         pos: [f64; 3],
         root_rot: [f64; 3],
-        swing: f64,
+        swing: (usize, f64),
     ) -> Vec<Vec<f64>> {
         (0..n)
             .map(|f| {
                 let mut r = vec![pos[0] + 0.01 * f as f64, pos[1], pos[2]];
                 r.extend(root_rot);
                 for j in 1..joints {
-                    let s = if (j + f) % 2 == 0 { swing } else { -swing };
-                    r.extend([s, 0.0, 0.0]);
+                    let mut rot = [0.0; 3];
+                    rot[swing.0] = if (j + f) % 2 == 0 { swing.1 } else { -swing.1 };
+                    r.extend(rot);
                 }
                 r
             })
@@ -1218,7 +1231,7 @@ mod tests {
         let joints = quadruped();
         let m = parse(&figure(
             &joints,
-            &rows_for(joints.len(), 10, [0.0, 0.5, 0.0], [0.0; 3], 5.0),
+            &rows_for(joints.len(), 10, [0.0, 0.5, 0.0], [0.0; 3], (0, 5.0)),
         ));
         let (clip, conv, w) = to_clip(&m, &ConvertOptions::default()).unwrap();
         println!("{conv:?} {w:?}");
@@ -1259,24 +1272,33 @@ mod tests {
     }
 
     #[test]
-    fn limbless_chain_lying_flat_keeps_y() {
-        // A snake: head root, a 2 m chain along +Z at floor level, no limbs. The root is at one
-        // end (root cue: −Z); no axis shows grounded contact, so the prior decides.
+    fn limbless_chain_lying_flat_keeps_y_and_metres() {
+        // A snake: head root, a 4.5 m chain along +Z at floor level winding sideways (about Y),
+        // no limbs. The root is at one end (root cue: −Z); no axis shows grounded contact, so
+        // the prior decides. Flat along up, its length gives the units: metres.
         let mut joints: Vec<Spec> = vec![("Head", None, [0.0; 3], None)];
         let names = ["S1", "S2", "S3", "S4", "S5", "S6", "S7", "S8"];
         for (k, name) in names.iter().enumerate() {
-            let end = (k + 1 == names.len()).then_some([0.0, 0.0, 0.25]);
-            joints.push((name, Some(k), [0.0, 0.0, 0.25], end));
+            let end = (k + 1 == names.len()).then_some([0.0, 0.0, 0.5]);
+            joints.push((name, Some(k), [0.0, 0.0, 0.5], end));
         }
         let m = parse(&figure(
             &joints,
-            &rows_for(joints.len(), 6, [0.0, 0.05, 0.0], [0.0; 3], 3.0),
+            &rows_for(joints.len(), 6, [0.0, 0.05, 0.0], [0.0; 3], (2, 8.0)),
         ));
-        let (_, conv, w) = to_clip(&m, &ConvertOptions::default()).unwrap();
+        let (clip, conv, w) = to_clip(&m, &ConvertOptions::default()).unwrap();
         println!("{conv:?} {w:?}");
+        let lateral = world_positions(&clip)[0]
+            .iter()
+            .map(|p| p.x.abs())
+            .fold(0.0, f64::max);
+        assert!(lateral > 0.1, "the chain should wind sideways: {lateral}");
         assert_eq!(conv.up_axis, UpAxis::Y);
         assert!(conv.up_axis_margin.unwrap() >= 0.99);
         assert!(w.iter().all(|w| !w.message.contains("up axis")), "{w:?}");
+        assert!((conv.height_file_units - 4.5).abs() < 1e-12);
+        assert_eq!((conv.unit_scale, conv.unit_scale_assumed), (1.0, false));
+        assert!(w.iter().any(|w| w.message.contains("largest rest extent")));
     }
 
     #[test]
@@ -1289,7 +1311,7 @@ mod tests {
             let pos = axes([0.0, 0.85, 0.0]);
             let m = parse(&figure(
                 &joints,
-                &rows_for(joints.len(), 8, pos, [0.0; 3], 10.0),
+                &rows_for(joints.len(), 8, pos, [0.0; 3], (0, 10.0)),
             ));
             let (_, conv, w) = to_clip(&m, &ConvertOptions::default()).unwrap();
             println!("{conv:?} {w:?}");
@@ -1306,7 +1328,13 @@ mod tests {
         let joints = legs_and_spine(1.7, yup);
         let m = parse(&figure(
             &joints,
-            &rows_for(joints.len(), 8, [0.0, 0.0, 0.85], [0.0, 90.0, 0.0], 10.0),
+            &rows_for(
+                joints.len(),
+                8,
+                [0.0, 0.0, 0.85],
+                [0.0, 90.0, 0.0],
+                (0, 10.0),
+            ),
         ));
         let (_, conv, w) = to_clip(&m, &ConvertOptions::default()).unwrap();
         println!("{conv:?} {w:?}");
@@ -1321,7 +1349,7 @@ mod tests {
         let joints = legs_and_spine(1.7, zup);
         let m = parse(&figure(
             &joints,
-            &rows_for(joints.len(), 8, [0.0, 0.0, 0.85], [0.0; 3], 10.0),
+            &rows_for(joints.len(), 8, [0.0, 0.0, 0.85], [0.0; 3], (0, 10.0)),
         ));
         let (_, conv, w) = to_clip(&m, &ConvertOptions::default()).unwrap();
         assert_eq!(conv.up_axis, UpAxis::Z);

@@ -3,7 +3,10 @@
 //! * parse → write → parse keeps names, offsets, End Sites, channels, frame count and frame time
 //!   exactly, values to ≤ 1e-6, and joint world positions to ≤ 1e-5·H on every frame;
 //! * file → working form (metres, Y-up, trimmed) → file form reproduces FK to ≤ 1e-5·H, which
-//!   checks the inverse conversion and Euler continuity.
+//!   checks the inverse conversion and Euler continuity;
+//! * the detected up axis matches the ground truth of `SOURCES.md` for every shared file
+//!   ([`EXPECTED_UP`]; other files are only printed), and the converted Mesh2Motion files come
+//!   out in metres (u = 1, not assumed).
 //!
 //! H is the rest height in file units ([`skeleton_height`]). The shared folder is
 //! `$SINMDM_SHARED`, else `<workspace>/../shared`; absent, the shared part is skipped.
@@ -17,6 +20,51 @@ use sinmdm_motion::units::{
 };
 use sinmdm_motion::{Motion, TranslationMode};
 use std::path::{Path, PathBuf};
+
+/// Ground-truth up axis of every shared file (`<shared>/data/bvh/SOURCES.md`): Y-up unless
+/// listed as Z-up. `pybvh/bvh_test3.bvh` stands along Y in its rest pose while a root rotation
+/// lays its motion along Z; Y counts as right for it.
+const EXPECTED_UP: &[(&str, UpAxis)] = &[
+    ("bvh_anim/test_mocapbank.bvh", UpAxis::Y),
+    ("bvh_anim/test_simple.bvh", UpAxis::Y),
+    ("fairmotion/01_01.bvh", UpAxis::Y),
+    ("fairmotion/sinusoidal.bvh", UpAxis::Y),
+    ("khronos_fox_converted/Fox-Survey.bvh", UpAxis::Y),
+    ("makehuman/10_01.bvh", UpAxis::Y),
+    ("makehuman/tpose.bvh", UpAxis::Z),
+    ("makehuman/zombieWalk1.bvh", UpAxis::Z),
+    ("mesh2motion_converted/bird-Idle.bvh", UpAxis::Y),
+    ("mesh2motion_converted/fox-Bark.bvh", UpAxis::Y),
+    ("mesh2motion_converted/horse-Turn_Left.bvh", UpAxis::Y),
+    ("mesh2motion_converted/kaiju-Walk_RM.bvh", UpAxis::Y),
+    ("mesh2motion_converted/m2m_human-Backflip.bvh", UpAxis::Y),
+    (
+        "mesh2motion_converted/m2m_human-Dance_Body_Roll.bvh",
+        UpAxis::Y,
+    ),
+    (
+        "mesh2motion_converted/quaternius_human-Jump_Start.bvh",
+        UpAxis::Y,
+    ),
+    (
+        "mesh2motion_converted/quaternius_human-Punch_Cross.bvh",
+        UpAxis::Y,
+    ),
+    (
+        "mesh2motion_converted/quaternius_human-Sprint_Loop.bvh",
+        UpAxis::Y,
+    ),
+    (
+        "mesh2motion_converted/quaternius_human-Walk_Loop.bvh",
+        UpAxis::Y,
+    ),
+    ("mesh2motion_converted/shark-Swim_Vertical.bvh", UpAxis::Y),
+    ("mesh2motion_converted/snake-Side_winding.bvh", UpAxis::Y),
+    ("pybvh/bvh_test1.bvh", UpAxis::Z),
+    ("pybvh/bvh_test3.bvh", UpAxis::Y),
+    ("pybvh/cmu_12_01_walk.bvh", UpAxis::Y),
+    ("pymo/AV_8Walk_Meredith_HVHA_Rep1.bvh", UpAxis::Y),
+];
 
 /// The workspace root: the nearest ancestor of this crate whose Cargo.toml has `[workspace]`.
 fn workspace_root() -> Option<PathBuf> {
@@ -165,6 +213,9 @@ fn bvh_shared_round_trips() {
     );
     let mut worst_rw: f64 = 0.0;
     let mut worst_conv: f64 = 0.0;
+    let shared_bvh = shared_dir().map(|s| s.join("data").join("bvh"));
+    let mut up_checked = 0usize;
+    let mut wrong = Vec::new();
     for path in &files {
         let name = path
             .strip_prefix(path.ancestors().nth(2).unwrap_or(Path::new("")))
@@ -274,10 +325,54 @@ fn bvh_shared_round_trips() {
             ang_err,
             branch
         );
+        // Only shared files are held to the table; the repository's data/ is printed.
+        let rel = shared_bvh
+            .as_ref()
+            .and_then(|s| path.strip_prefix(s).ok())
+            .map(|rel| rel.to_string_lossy().replace('\\', "/"));
+        let expected = rel
+            .as_ref()
+            .and_then(|rel| EXPECTED_UP.iter().find(|(n, _)| n == rel).map(|e| e.1));
+        let verdict = match expected {
+            Some(want) if want == conv.up_axis => "ok",
+            Some(want) => {
+                wrong.push(format!(
+                    "{name}: up axis detected {}, expected {}",
+                    conv.up_axis.name(),
+                    want.name()
+                ));
+                "WRONG"
+            }
+            None => "not in table",
+        };
+        up_checked += usize::from(expected.is_some());
+        // Every converted Mesh2Motion file is in metres (SOURCES.md).
+        if rel.is_some_and(|r| r.starts_with("mesh2motion_converted/"))
+            && (conv.unit_scale != 1.0 || conv.unit_scale_assumed)
+        {
+            wrong.push(format!(
+                "{name}: u = {} (assumed: {}), expected metres",
+                conv.unit_scale, conv.unit_scale_assumed
+            ));
+        }
         println!(
-            "  trim: {}; up margin {:?}",
+            "  trim: {}; up {} margin {} ({verdict})",
             conv.trim_reason,
-            conv.up_axis_margin.map(|m| (m * 100.0).round())
+            conv.up_axis.name(),
+            conv.up_axis_margin
+                .map_or_else(|| "-".to_string(), |m| format!("{:.0}%", m * 100.0))
+        );
+    }
+    println!(
+        "up axis: {up_checked} shared files checked; {} wrong up axes or units",
+        wrong.len()
+    );
+    assert!(wrong.is_empty(), "{wrong:#?}");
+    if shared_bvh.as_ref().is_some_and(|s| s.is_dir()) {
+        assert_eq!(
+            up_checked,
+            EXPECTED_UP.len(),
+            "a file of the up-axis table was not found"
         );
     }
     println!(

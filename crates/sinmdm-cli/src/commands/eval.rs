@@ -83,44 +83,42 @@ pub(crate) fn convert_options_of(conv: &Conversion, trim: usize) -> ConvertOptio
     }
 }
 
-/// Reads BVH samples (in parallel) as scored motions; returns the warnings too.
+/// Reads BVH samples (in parallel) as scored motions; `warn` receives each warning as it comes.
 pub(crate) fn read_bvh_samples(
     paths: &[PathBuf],
     r: &SampleReading,
-) -> Result<(Vec<ScoredMotion>, Vec<String>)> {
-    let results: Vec<Result<(ScoredMotion, Vec<String>)>> = paths
+    warn: &(dyn Fn(String) + Sync),
+) -> Result<Vec<ScoredMotion>> {
+    paths
         .par_iter()
         .map(|path| {
-            let mut warnings = Vec::new();
             let (mut motion, _) = bvh::read_file(path, &ReadOptions::default())?;
             match r.sample_fps {
-                Some(fps) => motion.frame_time = 1.0 / fps,
-                None if (motion.frame_time - 1.0).abs() < 1e-9 => warnings.push(format!(
+                Some(fps) if fps.is_finite() && fps > 0.0 => motion.frame_time = 1.0 / fps,
+                Some(fps) => bail!("--sample-fps: expected a positive frame rate, found {fps}"),
+                None if (motion.frame_time - 1.0).abs() < 1e-9 => warn(format!(
                     "{}: 'Frame Time: 1.0' (1 fps) is almost surely wrong (GenMM writes it); \
                      pass --sample-fps with the real rate",
                     path.display()
                 )),
                 None => {}
             }
-            scoring::check_same_skeleton(&r.meta.skeleton, &motion.skeleton, &path.display().to_string())?;
+            scoring::check_same_skeleton(
+                &r.meta.skeleton,
+                &motion.skeleton,
+                &path.display().to_string(),
+            )?;
             let (clip, _, conv_warnings) =
                 units::to_clip(&motion, &convert_options_of(r.conversion, 0))
                     .with_context(|| format!("converting {}", path.display()))?;
-            warnings.extend(conv_warnings.iter().map(|w| format!("{}: {w}", path.display())));
+            for w in conv_warnings {
+                warn(format!("{}: {w}", path.display()));
+            }
             let (clip, _) = resample::resample(&clip, r.target_fps)?;
-            let scored = ScoredMotion::from_clip(&clip, r.meta)
-                .with_context(|| format!("encoding {}", path.display()))?;
-            Ok((scored, warnings))
+            ScoredMotion::from_clip(&clip, r.meta)
+                .with_context(|| format!("encoding {}", path.display()))
         })
-        .collect();
-    let mut motions = Vec::with_capacity(paths.len());
-    let mut warnings = Vec::new();
-    for r in results {
-        let (m, w) = r?;
-        motions.push(m);
-        warnings.extend(w);
-    }
-    Ok((motions, warnings))
+        .collect()
 }
 
 /// The GT of a model: `gt` re-read with the model's own preprocessing. Warns when the file is
@@ -254,7 +252,7 @@ fn eval_files(args: &EvalArgs, gt_path: &Path, opts: &EvalOptions) -> Result<Eva
             bail!("{}: no such file", p.display());
         }
     }
-    let (samples, warnings) = read_bvh_samples(
+    let samples = read_bvh_samples(
         &args.inputs,
         &SampleReading {
             conversion: &reference.conversion,
@@ -262,8 +260,8 @@ fn eval_files(args: &EvalArgs, gt_path: &Path, opts: &EvalOptions) -> Result<Eva
             sample_fps: args.sample_fps,
             meta: &reference.meta,
         },
+        &|w| eprintln!("warning: {w}"),
     )?;
-    warnings.iter().for_each(|w| eprintln!("warning: {w}"));
     let mut report = scoring::score(&reference.gt, &samples, &reference.meta, opts)?;
     report.set_info("sources", serde_json::json!({
         "gt": gt_path.display().to_string(),
@@ -320,21 +318,31 @@ fn samples_of(args: &EvalArgs) -> Result<usize> {
     Ok(n)
 }
 
-/// The report as JSON with the fidelity verdict added.
-pub(crate) fn report_json(report: &EvalReport, verdict: &FidelityVerdict) -> serde_json::Value {
-    let mut json = serde_json::to_value(report).unwrap_or(serde_json::Value::Null);
-    if let Some(map) = json.as_object_mut() {
-        map.insert(
-            "fidelity".into(),
-            serde_json::json!({
-                "pass": verdict.passed(),
-                "checks": verdict.checks.iter().map(|c| serde_json::json!({
+/// The report with the fidelity verdict appended, serialized in the report's metric order.
+#[derive(serde::Serialize)]
+pub(crate) struct JsonReport<'a> {
+    #[serde(flatten)]
+    report: &'a EvalReport,
+    fidelity: serde_json::Value,
+}
+
+impl<'a> JsonReport<'a> {
+    /// The report and its verdict.
+    pub(crate) fn new(report: &'a EvalReport, verdict: &FidelityVerdict) -> Self {
+        let checks: Vec<serde_json::Value> = verdict
+            .checks
+            .iter()
+            .map(|c| {
+                serde_json::json!({
                     "metric": c.metric, "value": c.value, "rule": c.rule, "pass": c.pass,
-                })).collect::<Vec<_>>(),
-            }),
-        );
+                })
+            })
+            .collect();
+        JsonReport {
+            report,
+            fidelity: serde_json::json!({ "pass": verdict.passed(), "checks": checks }),
+        }
     }
-    json
 }
 
 /// Runs `sinmdm eval`.
@@ -373,15 +381,22 @@ pub fn run(args: EvalArgs) -> Result<()> {
     );
     report.set_info("seed", args.seed);
     let verdict = FidelityVerdict::from_report(&report, &FidelityThresholds::default());
-    let json = report_json(&report, &verdict);
+    let json = JsonReport::new(&report, &verdict);
     if let Some(out) = &args.output {
         std::fs::write(out, serde_json::to_string_pretty(&json)? + "\n")
             .with_context(|| format!("writing {}", out.display()))?;
     }
     if args.json {
-        println!("{json}");
+        println!("{}", serde_json::to_string(&json)?);
     } else {
         print!("{}", report.render_table());
+        if let Some(s) = report.get(sinmdm::motion::metrics::metric_names::SMOOTHNESS_DIFF) {
+            println!(
+                "smoothness_diff ×1e-5 (the paper's unit): {:.4} ± {:.4}",
+                s.mean * 1e5,
+                s.std * 1e5
+            );
+        }
         println!("{verdict}");
     }
     Ok(())

@@ -144,6 +144,10 @@ pub fn run(args: GenerateArgs) -> Result<()> {
             "sampling_seconds": sample_s,
         }),
     )?;
+    if args.preview {
+        let preview = crate::commands::render::write_preview(&args.output, &clips)?;
+        eprintln!("preview: {}", preview.display());
+    }
     eprintln!(
         "wrote {} motion(s) of {frames} frames at {fps} fps ({:.2} s each) in {:.2} s: {}",
         clips.len(),

@@ -40,6 +40,9 @@ struct Report {
 
 /// Runs `sinmdm inspect`.
 pub fn run(args: InspectArgs) -> Result<()> {
+    if let Some(out) = &args.fk_json {
+        return super::fk_json::write(&args.clip, &args.clip_args, out);
+    }
     let loaded = clip::load(&args.clip, &args.clip_args)?;
     let skel = &loaded.motion.skeleton;
     let contact_idx = if args.contact_joints.is_empty() {

@@ -2,10 +2,18 @@
 
 mod bench;
 mod bench_run;
+mod compose;
 mod convert;
+mod crowd;
 mod eval;
+mod expand;
+mod fk_json;
 mod generate;
+mod harmonize;
+mod inbetween;
 mod inspect;
+mod reference;
+pub mod render;
 mod train;
 
 use crate::args::Command;
@@ -17,6 +25,12 @@ pub fn run(command: Command) -> anyhow::Result<()> {
         Command::Convert(a) => convert::run(a),
         Command::Train(a) => train::run(a),
         Command::Generate(a) => generate::run(a),
+        Command::Crowd(a) => crowd::run(a),
+        Command::Inbetween(a) => inbetween::run(a),
+        Command::Expand(a) => expand::run(a),
+        Command::Compose(a) => compose::run(a),
+        Command::Harmonize(a) => harmonize::run(a),
+        Command::Render(a) => render::run(a),
         Command::Bench(a) => bench::run(a),
         Command::Eval(a) => eval::run(a),
     }

@@ -118,16 +118,21 @@ pub fn run(args: TrainArgs) -> Result<()> {
         if let Some(lr) = args.lr {
             config.lr = lr;
         }
+        if let Some(n) = args.crop {
+            config.crop = (n > 0).then_some(n);
+        }
         config.seed = args.seed;
         config.checkpoint_every = args.checkpoint_every;
         Trainer::new(config, data.source(Some(source_hash(&bytes))), &device)?
     };
     let cfg = trainer.config().clone();
     eprintln!(
-        "training: width {}, {} parameters, batch {}, {} steps, lr {}",
+        "training: width {}, {} parameters, batch {}, {}, {} steps, lr {}",
         cfg.unet.model_channels,
         cfg.unet.num_params(),
         cfg.batch,
+        cfg.crop
+            .map_or("whole clip".to_string(), |n| format!("crops of {n} frames")),
         cfg.steps,
         cfg.lr
     );
@@ -146,9 +151,23 @@ pub fn run(args: TrainArgs) -> Result<()> {
         .unwrap_or_else(|_| ProgressStyle::default_bar()),
     );
     bar.set_position(trainer.steps_done() as u64);
+    // Without a terminal (logs, CI) the bar is hidden: print a line every 10 s instead.
+    let plain = bar.is_hidden();
+    let mut last_line = Instant::now();
     let outcome = trainer.run(&data.features, Some(&ckpt), &stop, &mut |p| {
         bar.set_position(p.step as u64);
         bar.set_message(format!("loss {:.5}  {:.2} steps/s", p.loss, p.steps_per_sec));
+        if plain && (last_line.elapsed().as_secs() >= 10 || p.step == p.total) {
+            last_line = Instant::now();
+            eprintln!(
+                "step {}/{}  loss {:.5}  {:.2} steps/s  ETA {:.0} s",
+                p.step,
+                p.total,
+                p.loss,
+                p.steps_per_sec,
+                p.eta.as_secs_f64()
+            );
+        }
     })?;
     bar.finish_and_clear();
     match outcome {

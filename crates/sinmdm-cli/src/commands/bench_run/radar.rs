@@ -133,7 +133,8 @@ pub fn draw(path: &Path, title: &str, methods: &[String], axes: &[Axis]) -> Resu
     let scores: Vec<Vec<f64>> = axes.iter().map(normalize).collect();
     for (m, _) in methods.iter().enumerate() {
         let color = COLORS[m % COLORS.len()];
-        let mut pts: Vec<(i32, i32)> = (0..n).map(|i| at(i, scores[i][m])).collect();
+        // A floor keeps vertices apart at the centre (coincident vertices upset the fill).
+        let mut pts: Vec<(i32, i32)> = (0..n).map(|i| at(i, scores[i][m].max(0.02))).collect();
         root.draw(&Polygon::new(pts.clone(), color.mix(0.15).filled())).map_err(err)?;
         pts.push(pts[0]);
         root.draw(&PathElement::new(pts.clone(), color.stroke_width(3))).map_err(err)?;

@@ -147,6 +147,16 @@ const SHOWN: [(&str, &str, f64); 12] = [
     ("Jitter ≈1", k::JITTER_RATIO, 1.0),
 ];
 
+/// `mean ± std` with 3 decimals, or 3 significant digits for small nonzero values.
+fn pm(mean: f64, std: f64) -> String {
+    let small = |v: f64| v != 0.0 && v.abs() < 0.01;
+    if small(mean) || (mean == 0.0 && small(std)) {
+        format!("{mean:.2e} ± {std:.1e}")
+    } else {
+        format!("{mean:.3} ± {std:.3}")
+    }
+}
+
 fn fmt_opt(v: Option<f64>, digits: usize) -> String {
     v.map_or("–".into(), |v| format!("{v:.digits$}"))
 }
@@ -166,9 +176,11 @@ pub fn per_clip_markdown(rows: &[Row]) -> String {
     for r in rows {
         let mut cells = vec![r.clip.clone(), r.method.clone()];
         for (_, name, scale) in SHOWN {
-            cells.push(r.report.get(name).map_or("–".into(), |s| {
-                format!("{:.3} ± {:.3}", s.mean * scale, s.std * scale)
-            }));
+            cells.push(
+                r.report
+                    .get(name)
+                    .map_or("–".into(), |s| pm(s.mean * scale, s.std * scale)),
+            );
         }
         let v = r.verdict();
         let failed: Vec<&str> = v.failures().iter().map(|c| c.metric).collect();
@@ -198,7 +210,7 @@ pub fn averaged_markdown(avgs: &[Average]) -> String {
                 a.metrics
                     .iter()
                     .find(|m| m.0 == name)
-                    .map_or("–".into(), |m| format!("{:.3} ± {:.3}", m.1 * scale, m.2 * scale)),
+                    .map_or("–".into(), |m| pm(m.1 * scale, m.2 * scale)),
             );
         }
         cells.push(format!("{}/{} pass", a.fidelity_passed, a.clips));

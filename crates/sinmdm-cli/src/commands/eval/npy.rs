@@ -126,6 +126,7 @@ fn parse_shape(text: &str) -> Result<Vec<usize>> {
 }
 
 /// Serializes a C-order float32 array as `.npy` version 1.
+#[cfg(test)]
 pub fn to_bytes(shape: &[usize], data: &[f32]) -> Vec<u8> {
     let dims: Vec<String> = shape.iter().map(usize::to_string).collect();
     let shape_text = match dims.len() {

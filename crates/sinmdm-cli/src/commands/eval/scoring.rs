@@ -107,8 +107,9 @@ fn options_of(meta: &RepresentationMeta) -> EncodeOptions {
 /// dropped, as the GT has nothing to compare it with.
 pub fn encode_with_meta(clip: &Clip, meta: &RepresentationMeta) -> Result<Features> {
     check_same_skeleton(&meta.skeleton, &clip.skeleton, "clip")?;
+    // Nominal rates: 120.005 fps decimated by 4 and 30 fps interpolated are the same rate.
     let rel = (clip.frame_time - meta.frame_time).abs() / meta.frame_time;
-    if rel > 1e-6 {
+    if rel > 1e-3 {
         bail!(
             "clip has {} fps, the reference {} fps; resample it first",
             1.0 / clip.frame_time,

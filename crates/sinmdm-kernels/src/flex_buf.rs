@@ -1,0 +1,80 @@
+//! Small helpers on Flex f32 buffers: contiguous access, building tensors and strided views,
+//! zero-padded copies along time, and the Flex GEMM. All buffers are row-major f32.
+
+use burn::tensor::{Bytes, DType, Shape};
+use burn_backend::ops::FloatTensorOps;
+use burn_flex::{Flex, FlexTensor, Layout};
+use rayon::prelude::*;
+
+/// `t` itself if it is a contiguous f32 buffer starting at offset 0, else a contiguous copy.
+pub(crate) fn contiguous(t: FlexTensor) -> FlexTensor {
+    let dense = t.layout().is_contiguous() && t.layout().start_offset() == 0;
+    if dense { t } else { t.to_contiguous() }
+}
+
+/// The values of a contiguous tensor (see [`contiguous`]).
+pub(crate) fn values(t: &FlexTensor) -> &[f32] {
+    let n = t.layout().num_elements();
+    let offset = t.layout().start_offset();
+    &t.storage::<f32>()[offset..offset + n]
+}
+
+/// A contiguous f32 tensor of `shape` owning `data`.
+pub(crate) fn tensor(data: Vec<f32>, shape: &[usize]) -> FlexTensor {
+    debug_assert_eq!(data.len(), shape.iter().product::<usize>());
+    FlexTensor::new(
+        Bytes::from_elems(data),
+        Layout::contiguous(Shape::from(shape.to_vec())),
+        DType::F32,
+    )
+}
+
+/// A view of `base`'s storage with an explicit shape, strides (elements) and offset. Rows may
+/// overlap (that is the point: a padded sequence viewed as its im2col matrix). The caller
+/// guarantees every addressed element lies inside the storage.
+pub(crate) fn view(base: &FlexTensor, shape: &[usize], strides: &[isize], offset: usize) -> FlexTensor {
+    base.clone().with_layout(Layout::new(
+        Shape::from(shape.to_vec()),
+        strides.to_vec(),
+        offset,
+    ))
+}
+
+/// Flex's GEMM (`gemm` crate, strided operands, batched with broadcasting).
+pub(crate) fn matmul(lhs: FlexTensor, rhs: FlexTensor) -> FlexTensor {
+    Flex::float_matmul(lhs, rhs)
+}
+
+/// Copies `x [B, F, C]` (contiguous values) into `[B, F + 2, C]` with a zero row before and after
+/// every sequence.
+pub(crate) fn pad_time(x: &[f32], b: usize, f: usize, c: usize) -> Vec<f32> {
+    let mut out = vec![0.0f32; b * (f + 2) * c];
+    out.par_chunks_mut((f + 2) * c)
+        .zip(x.par_chunks(f * c))
+        .for_each(|(dst, src)| dst[c..(f + 1) * c].copy_from_slice(src));
+    out
+}
+
+/// Column sums of a row-major `[rows, cols]` matrix, in f64 partial sums per chunk of rows.
+pub(crate) fn column_sums(x: &[f32], cols: usize) -> Vec<f32> {
+    const ROWS_PER_TASK: usize = 256;
+    let partial: Vec<Vec<f64>> = x
+        .par_chunks(ROWS_PER_TASK * cols)
+        .map(|chunk| {
+            let mut acc = vec![0.0f32; cols];
+            for row in chunk.chunks_exact(cols) {
+                for (a, &v) in acc.iter_mut().zip(row) {
+                    *a += v;
+                }
+            }
+            acc.into_iter().map(f64::from).collect()
+        })
+        .collect();
+    let mut total = vec![0.0f64; cols];
+    for p in partial {
+        for (t, v) in total.iter_mut().zip(p) {
+            *t += v;
+        }
+    }
+    total.into_iter().map(|v| v as f32).collect()
+}

@@ -1,0 +1,24 @@
+//! sinmdm-kernels: fused CPU operations for the QnA-UNet on channels-last tensors
+//! (`[batch, frames, channels]`), each with a hand-written backward pass for Burn's autodiff.
+//!
+//! Every public op takes and returns ordinary Burn `Tensor`s. On Flex (plain or autodiff) it runs
+//! the fast path; on any other backend it falls back to a formulation in generic Burn ops (also
+//! public, as `*_reference`, and used as the oracle of the tests), so model code never needs to
+//! know which backend it runs on.
+
+#[cfg(feature = "flex")]
+mod bridge;
+#[cfg(feature = "flex")]
+mod fast_math;
+#[cfg(feature = "flex")]
+mod flex_buf;
+#[cfg(test)]
+mod test_util;
+
+pub mod conv_k3;
+pub mod group_norm_act;
+pub mod window_attention;
+
+pub use conv_k3::{conv_k3, conv_k3_reference};
+pub use group_norm_act::{Activation, GroupNormSpec, group_norm_act, group_norm_act_reference};
+pub use window_attention::{window_attention, window_attention_reference};

@@ -1,0 +1,557 @@
+//! The applications end to end (MODEL.md §5, issue 4) on ONE tiny model of the shipped
+//! Quaternius walk loop (`data/quaternius_human-Walk_Loop.bvh`, 33 frames at 24 fps → 41 model
+//! frames at 30 fps), trained once per test binary with `sinmdm train --preset tiny --steps 150`.
+//!
+//! The references are a clip the model never saw on the same skeleton ("novel": the walk played
+//! backwards with both upper arms turned by 35°) and the training clip itself. Properties:
+//! * kept frames / channels come back exactly (library: bit for bit on K = 1; through BVH: to the
+//!   file's 6 decimals), synthesized parts differ between seeds, a seed reproduces the bytes;
+//! * harmonization ends closer to the content in low-passed features than a free sample;
+//! * crowd members differ pairwise; every BVH output re-parses, every glTF output validates;
+//! * bad input fails with a clear message and without a panic.
+
+use crate::util::{
+    data, read_clip, read_motion, reference, scratch, sinmdm, sinmdm_bin, sinmdm_fails, sinmdm_ok,
+    stderr, validate_gltf,
+};
+use sinmdm::apps::compose::{Composition, compose};
+use sinmdm::apps::crowd::crowd;
+use sinmdm::apps::expand::{Expansion, expand};
+use sinmdm::apps::harmonize::harmonize;
+use sinmdm::apps::inbetween::{inbetween, inbetween_mask};
+use sinmdm::apps::{Reference, Sampling};
+use sinmdm::model::device::{DeviceKind, device};
+use sinmdm::model::features::Features as ModelFeatures;
+use sinmdm::model::sampler::hooks::low_pass;
+use sinmdm::motion::mask::{FrameRanges, JointSelection};
+use sinmdm::motion::representation::{SlotKind, channels_for_joints};
+use sinmdm::motion::units::TrimStart;
+use sinmdm::motion::{Channel, bvh, fk};
+use sinmdm::{GenerateOptions, Generator};
+use std::path::{Path, PathBuf};
+use std::sync::OnceLock;
+use std::time::Instant;
+
+/// The shared model and reference files.
+struct Fixture {
+    model: PathBuf,
+    walk: PathBuf,
+    novel: PathBuf,
+}
+
+fn fixture() -> &'static Fixture {
+    static FIXTURE: OnceLock<Fixture> = OnceLock::new();
+    FIXTURE.get_or_init(|| {
+        let dir = scratch("fixture");
+        let walk = data("quaternius_human-Walk_Loop.bvh");
+        let model = dir.join("walk.model");
+        let started = Instant::now();
+        sinmdm_ok([
+            "train".as_ref(),
+            walk.as_os_str(),
+            "-o".as_ref(),
+            model.as_os_str(),
+            "--preset".as_ref(),
+            "tiny".as_ref(),
+            "--steps".as_ref(),
+            "150".as_ref(),
+        ]);
+        println!("trained the tiny model in {:.1} s", started.elapsed().as_secs_f64());
+        let novel = dir.join("novel.bvh");
+        write_novel(&walk, &novel);
+        Fixture { model, walk, novel }
+    })
+}
+
+/// The walk backwards with both upper arms turned by 35° about their Z channel.
+fn write_novel(walk: &Path, out: &Path) {
+    let mut m = read_motion(walk);
+    let n = m.frame_count();
+    let rows: Vec<Vec<f64>> = (0..n).map(|f| m.frames.row(n - 1 - f).to_vec()).collect();
+    for (f, row) in rows.iter().enumerate() {
+        m.frames.row_mut(f).copy_from_slice(row);
+    }
+    for name in ["DEF-upper_arm.L", "DEF-upper_arm.R"] {
+        let j = m.skeleton.find(name).expect("the walk has upper arms");
+        let k = m.skeleton.joint(j).channels.iter().position(|&c| c == Channel::Zrotation);
+        let c = m.skeleton.channel_start(j) + k.expect("a Z rotation channel");
+        for f in 0..n {
+            m.frames.row_mut(f)[c] += 35.0;
+        }
+    }
+    bvh::write_file(&m, out).expect("write the novel clip");
+}
+
+fn generator() -> Generator {
+    let dev = device(DeviceKind::Flex).unwrap();
+    Generator::load(&fixture().model, &dev).unwrap()
+}
+
+fn quiet() -> impl FnMut(usize, usize) {
+    |_, _| {}
+}
+
+/// Largest |a − b| over the positions where `select(channel, frame)` holds.
+fn max_diff(
+    a: &ModelFeatures,
+    b: &ModelFeatures,
+    select: impl Fn(usize, usize) -> bool,
+) -> (f32, usize) {
+    assert_eq!((a.channels(), a.frames()), (b.channels(), b.frames()));
+    let (mut worst, mut n) = (0f32, 0);
+    for c in 0..a.channels() {
+        for f in 0..a.frames() {
+            if select(c, f) {
+                worst = worst.max((a.channel(c)[f] - b.channel(c)[f]).abs());
+                n += 1;
+            }
+        }
+    }
+    (worst, n)
+}
+
+/// Channels of contact slots (recomputed from FK when a BVH is re-read, so not comparable).
+fn contact_channels(g: &Generator) -> Vec<usize> {
+    let rep = &g.meta().representation;
+    rep.layout
+        .slots
+        .iter()
+        .filter(|s| matches!(s.kind, SlotKind::Contact { .. }))
+        .flat_map(|s| s.offset..s.offset + 6)
+        .collect()
+}
+
+/// Mean per-frame L2 distance of the factor-2 low-passed features (MODEL.md §5.5 φ) over the
+/// first `frames` (even) frames.
+fn low_pass_distance(a: &ModelFeatures, b: &ModelFeatures) -> f64 {
+    let frames = a.frames().min(b.frames()) & !1;
+    let mut per_frame = vec![0f64; frames];
+    let (mut la, mut lb) = (vec![0f32; frames], vec![0f32; frames]);
+    for c in 0..a.channels() {
+        low_pass(&a.channel(c)[..frames], &mut la);
+        low_pass(&b.channel(c)[..frames], &mut lb);
+        for f in 0..frames {
+            per_frame[f] += f64::from(la[f] - lb[f]).powi(2);
+        }
+    }
+    per_frame.iter().map(|v| v.sqrt()).sum::<f64>() / frames as f64
+}
+
+/// A BVH output re-read as model features (no trim), with its frame count and frame time.
+fn output_features(path: &Path, g: &Generator) -> (ModelFeatures, usize, f64) {
+    let motion = read_motion(path);
+    let clip = read_clip(path, g.meta(), TrimStart::None);
+    let r = Reference::new(g.meta(), &clip).expect("the output is on the model's skeleton");
+    (r.features, motion.frame_count(), motion.frame_time)
+}
+
+fn path_args(parts: &[&dyn AsRef<std::ffi::OsStr>]) -> Vec<std::ffi::OsString> {
+    parts.iter().map(|p| p.as_ref().to_os_string()).collect()
+}
+
+// ---------------------------------------------------------------------------------------------
+// Library properties.
+
+#[test]
+fn inbetween_keeps_the_reference_exactly_and_varies_the_gap() {
+    let g = generator();
+    let r = reference(&fixture().novel, g.meta());
+    assert_eq!(r.frames(), 41);
+    let a = inbetween(&g, &r, None, &Sampling::new(2, 1), &mut quiet()).unwrap();
+    let b = inbetween(&g, &r, None, &Sampling::new(1, 2), &mut quiet()).unwrap();
+    let k = a.keep.clone().unwrap();
+    assert_eq!(a.features.len(), 2);
+    assert_eq!(a.features[0].frames(), 41);
+    let kept = |c: usize, f: usize| k.channel(c)[f] >= 1.0;
+    let gap = |c: usize, f: usize| k.channel(c)[f] <= 0.0;
+    let (err, n) = max_diff(&a.features[0], &r.features, kept);
+    println!("in-betweening: kept values {n}, max error {err:e}");
+    assert_eq!(err, 0.0);
+    let (d_items, _) = max_diff(&a.features[0], &a.features[1], gap);
+    let (d_seeds, _) = max_diff(&a.features[0], &b.features[0], gap);
+    let (d_ref, _) = max_diff(&a.features[0], &r.features, gap);
+    println!("gap: item vs item {d_items:.3}, seed vs seed {d_seeds:.3}, vs reference {d_ref:.3}");
+    assert!(d_items > 1e-2 && d_seeds > 1e-2 && d_ref > 1e-2);
+    // FK of the fully kept prefix (frames 0..s−9 = 0..1) matches the reference: the output is
+    // anchored at the reference's start.
+    let pa = fk::world_positions(&a.clips[0]);
+    let pr = fk::world_positions(&r.clip);
+    let mut worst = 0f64;
+    for f in 0..=1 {
+        for (x, y) in pa[f].iter().zip(&pr[f]) {
+            worst = worst.max((*x - *y).length());
+        }
+    }
+    println!("in-betweening: FK error on the kept prefix {worst:.2e} m");
+    assert!(worst < 1e-4, "{worst}");
+}
+
+#[test]
+fn expansion_keeps_the_middle_and_synthesizes_both_ends() {
+    let g = generator();
+    let r = reference(&fixture().novel, g.meta());
+    let exp = Expansion {
+        before: 9,
+        after: 6,
+    };
+    let a = expand(&g, &r, &exp, &Sampling::new(1, 4), &mut quiet()).unwrap();
+    let b = expand(&g, &r, &exp, &Sampling::new(1, 5), &mut quiet()).unwrap();
+    assert_eq!(a.features[0].frames(), 9 + 41 + 6);
+    assert_eq!(a.clips[0].frame_count(), 56);
+    let k = a.keep.clone().unwrap();
+    let (err, n) = max_diff(&a.features[0], &a.reference, |c, f| k.channel(c)[f] >= 1.0);
+    assert!(n > 0);
+    assert_eq!(err, 0.0);
+    // The kept part is the reference itself, shifted by the prefix.
+    for c in 0..r.features.channels() {
+        assert_eq!(&a.reference.channel(c)[9..50], r.features.channel(c));
+    }
+    let (d_pre, _) = max_diff(&a.features[0], &b.features[0], |_, f| f < 9);
+    let (d_suf, _) = max_diff(&a.features[0], &b.features[0], |_, f| f >= 50);
+    println!("expansion: kept max error {err:e}; seeds differ by {d_pre:.3} (prefix), {d_suf:.3} (suffix)");
+    assert!(d_pre > 1e-2 && d_suf > 1e-2);
+}
+
+#[test]
+fn composition_keeps_the_selected_joints() {
+    let g = generator();
+    let rep = &g.meta().representation;
+    let r = reference(&fixture().novel, g.meta());
+    let upper: JointSelection = "upper-body".parse().unwrap();
+    let joints = upper.resolve(&rep.skeleton, &rep.contacts.joints).unwrap();
+    let names: Vec<&str> = joints.iter().map(|&j| rep.skeleton.joint(j).name.as_str()).collect();
+    assert!(names.contains(&"DEF-head") && names.contains(&"DEF-hand.L"), "{names:?}");
+    assert!(!names.contains(&"DEF-hips") && !names.contains(&"DEF-shin.R"), "{names:?}");
+    let comp = Composition {
+        joints: joints.clone(),
+        ..Composition::default()
+    };
+    let a = compose(&g, &r, &comp, &Sampling::new(1, 6), &mut quiet()).unwrap();
+    let b = compose(&g, &r, &comp, &Sampling::new(1, 7), &mut quiet()).unwrap();
+    let chans = channels_for_joints(rep, &joints);
+    let (err, n) = max_diff(&a.features[0], &r.features, |c, _| chans.contains(&c));
+    assert_eq!(n, chans.len() * 41);
+    assert_eq!(err, 0.0);
+    let (d, _) = max_diff(&a.features[0], &b.features[0], |c, _| !chans.contains(&c));
+    println!("composition: {} kept channels exact; the rest differs by {d:.3} between seeds", chans.len());
+    assert!(d > 1e-2);
+    // Without the constraint the upper body would be the model's own.
+    let free = g.sample_features(&GenerateOptions::new(41, 1, 6), &mut quiet()).unwrap().item(0);
+    let (d_free, _) = max_diff(&free, &r.features, |c, _| chans.contains(&c));
+    assert!(d_free > 0.1, "{d_free}");
+}
+
+#[test]
+fn harmonization_follows_the_content_more_than_a_free_sample() {
+    let g = generator();
+    let r = reference(&fixture().novel, g.meta());
+    let mut closer = 0;
+    for seed in [11u64, 12] {
+        let out = harmonize(&g, &r, None, &Sampling::new(1, seed), &mut quiet()).unwrap();
+        assert_eq!(out.features[0].frames(), 40, "ILVR truncates to an even length");
+        let free = g.sample_features(&GenerateOptions::new(40, 1, seed), &mut quiet()).unwrap().item(0);
+        let d_out = low_pass_distance(&out.features[0], &r.features);
+        let d_free = low_pass_distance(&free, &r.features);
+        println!("harmonization seed {seed}: low-pass distance to the content {d_out:.3} vs free sample {d_free:.3}");
+        closer += usize::from(d_out < 0.5 * d_free);
+    }
+    assert_eq!(closer, 2);
+
+    // Partial: the content's arms over the second half, pasted onto a base motion of the model.
+    let rep = &g.meta().representation;
+    let arms: JointSelection = "*arm*".parse().unwrap();
+    let region = Composition {
+        joints: arms.resolve(&rep.skeleton, &rep.contacts.joints).unwrap(),
+        trajectory: false,
+        frames: r.model_ranges(&"0.7s-end".parse().unwrap()).unwrap(),
+    };
+    let out = harmonize(&g, &r, Some(&region), &Sampling::new(1, 13), &mut quiet()).unwrap();
+    let free = g.sample_features(&GenerateOptions::new(40, 1, 14), &mut quiet()).unwrap().item(0);
+    let d_out = low_pass_distance(&out.features[0], &out.reference);
+    let d_free = low_pass_distance(&free, &out.reference);
+    println!("partial harmonization: distance to y0 {d_out:.3} vs free sample {d_free:.3}");
+    assert!(d_out < d_free);
+}
+
+#[test]
+fn crowd_members_differ_pairwise() {
+    let g = generator();
+    let members = crowd(&g, 41, 2.0, &Sampling::new(4, 21), &mut quiet()).unwrap();
+    assert_eq!(members.len(), 4);
+    let feats: Vec<ModelFeatures> = members
+        .iter()
+        .map(|m| Reference::new(g.meta(), &m.clip).unwrap().features)
+        .collect();
+    for i in 0..4 {
+        assert_eq!(members[i].clip.frame_count(), 41);
+        for j in 0..i {
+            let (d, _) = max_diff(&feats[i], &feats[j], |_, _| true);
+            assert!(d > 1e-2, "members {i} and {j} differ by only {d}");
+            assert!((members[i].offset - members[j].offset).length() >= 2.0 - 1e-9);
+        }
+    }
+}
+
+// ---------------------------------------------------------------------------------------------
+// The commands, end to end.
+
+#[test]
+fn cli_inbetween_keeps_ranges_and_reproduces_bytes() {
+    let fx = fixture();
+    let g = generator();
+    let dir = scratch("inbetween");
+    let out = dir.join("inb.bvh");
+    let run = |out: &Path, seed: &str| {
+        sinmdm_ok(path_args(&[
+            &"inbetween", &fx.model, &"--ref", &fx.novel, &"-o", &out, &"--keep",
+            &"0-0.3s,1.0s-end", &"--seed", &seed,
+        ]))
+    };
+    let log = run(&out, "3");
+    println!("{log}");
+    let (o, frames, ft) = output_features(&out, &g);
+    assert_eq!(frames, 41);
+    assert!((ft - 1.0 / 30.0).abs() < 1e-8, "{ft}");
+    let r = reference(&fx.novel, g.meta());
+    let ranges = r.model_ranges(&"0-0.3s,1.0s-end".parse::<FrameRanges>().unwrap()).unwrap();
+    assert_eq!(ranges, vec![0..10, 30..41]);
+    let k = inbetween_mask(o.channels(), 41, &ranges).unwrap();
+    let contacts = contact_channels(&g);
+    let (err, n) = max_diff(&o, &r.features, |c, f| k.channel(c)[f] >= 1.0 && !contacts.contains(&c));
+    println!("inbetween via BVH: {n} kept values, max error {err:.2e}");
+    assert!(err < 1e-4, "{err}");
+    // Same seed, same bytes; another seed, another gap.
+    let again = dir.join("again.bvh");
+    run(&again, "3");
+    assert_eq!(std::fs::read(&out).unwrap(), std::fs::read(&again).unwrap());
+    let other = dir.join("other.bvh");
+    run(&other, "4");
+    let (o2, _, _) = output_features(&other, &g);
+    let (d, _) = max_diff(&o, &o2, |c, f| k.channel(c)[f] <= 0.0 && !contacts.contains(&c));
+    assert!(d > 1e-2, "{d}");
+    let sidecar: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("inb.bvh.json")).unwrap()).unwrap();
+    assert_eq!(sidecar["command"], "inbetween");
+    assert_eq!(sidecar["seed"], 3);
+    assert_eq!(sidecar["parameters"]["keep_model_frames"], serde_json::json!([[0, 10], [30, 41]]));
+
+    // Default keep, two results, glTF.
+    let glb = dir.join("inb.glb");
+    sinmdm_ok(path_args(&[&"inbetween", &fx.model, &"--ref", &fx.walk, &"-o", &glb, &"--count", &"2"]));
+    validate_gltf(&glb);
+}
+
+#[test]
+fn cli_expand_adds_frames_around_the_reference() {
+    let fx = fixture();
+    let g = generator();
+    let dir = scratch("expand");
+    let out = dir.join("exp.bvh");
+    let log = sinmdm_ok(path_args(&[
+        &"expand", &fx.model, &"--ref", &fx.novel, &"-o", &out, &"--before", &"0.5s", &"--after",
+        &"10",
+    ]));
+    println!("{log}");
+    let (o, frames, _) = output_features(&out, &g);
+    assert_eq!(frames, 15 + 41 + 10);
+    let r = reference(&fx.novel, g.meta());
+    let contacts = contact_channels(&g);
+    // Fully kept frames: 15+6 … 15+41−6.
+    let mut worst = 0f32;
+    for c in (0..o.channels()).filter(|c| !contacts.contains(c)) {
+        for f in 21..=50 {
+            worst = worst.max((o.channel(c)[f] - r.features.channel(c)[f - 15]).abs());
+        }
+    }
+    println!("expand via BVH: kept max error {worst:.2e}");
+    assert!(worst < 1e-4, "{worst}");
+    let glb = dir.join("exp.glb");
+    sinmdm_ok(path_args(&[&"expand", &fx.model, &"--ref", &fx.walk, &"-o", &glb]));
+    validate_gltf(&glb);
+    let sidecar: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("exp.glb.json")).unwrap()).unwrap();
+    // Default: ⌊0.15·41⌋ = 6 on each side.
+    assert_eq!(sidecar["frames"], 53);
+}
+
+#[test]
+fn cli_compose_keeps_the_listed_joints() {
+    let fx = fixture();
+    let g = generator();
+    let rep = &g.meta().representation;
+    let dir = scratch("compose");
+    let out = dir.join("comp.bvh");
+    sinmdm_ok(path_args(&[
+        &"compose", &fx.model, &"--ref", &fx.novel, &"-o", &out, &"--joints",
+        &"DEF-spine*,DEF-neck,DEF-head,*arm*,*hand*", &"--seed", &"2",
+    ]));
+    let (o, frames, _) = output_features(&out, &g);
+    assert_eq!(frames, 41);
+    let sel: JointSelection = "DEF-spine*,DEF-neck,DEF-head,*arm*,*hand*".parse().unwrap();
+    let joints = sel.resolve(&rep.skeleton, &rep.contacts.joints).unwrap();
+    assert_eq!(joints.len(), 12);
+    let chans = channels_for_joints(rep, &joints);
+    let r = reference(&fx.novel, g.meta());
+    let (err, _) = max_diff(&o, &r.features, |c, _| chans.contains(&c));
+    println!("compose via BVH: {} joints, kept max error {err:.2e}", joints.len());
+    assert!(err < 1e-4, "{err}");
+
+    let gltf = dir.join("comp.gltf");
+    sinmdm_ok(path_args(&[
+        &"compose", &fx.model, &"--ref", &fx.novel, &"-o", &gltf, &"--joints", &"upper-body",
+        &"--keep", &"0-0.2s", &"--trajectory",
+    ]));
+    validate_gltf(&gltf);
+}
+
+#[test]
+fn cli_harmonize_transfers_and_harmonizes_partially() {
+    let fx = fixture();
+    let g = generator();
+    let dir = scratch("harmonize");
+    let out = dir.join("harm.bvh");
+    sinmdm_ok(path_args(&[
+        &"harmonize", &"--style", &fx.model, &"--content", &fx.novel, &"-o", &out, &"--seed", &"8",
+    ]));
+    let free = dir.join("free.bvh");
+    sinmdm_ok(path_args(&[&"generate", &fx.model, &"-o", &free, &"--frames", &"40", &"--seed", &"8"]));
+    let (o, frames, _) = output_features(&out, &g);
+    assert_eq!(frames, 40);
+    let (f, _, _) = output_features(&free, &g);
+    let r = reference(&fx.novel, g.meta());
+    let (d_out, d_free) = (low_pass_distance(&o, &r.features), low_pass_distance(&f, &r.features));
+    println!("harmonize via BVH: low-pass distance to the content {d_out:.3} vs generate {d_free:.3}");
+    assert!(d_out < d_free);
+
+    let glb = dir.join("harm.glb");
+    sinmdm_ok(path_args(&[
+        &"harmonize", &"--style", &fx.model, &"--content", &fx.novel, &"-o", &glb, &"--joints",
+        &"*arm*", &"--keep", &"0.5s-end",
+    ]));
+    validate_gltf(&glb);
+    let sidecar: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("harm.glb.json")).unwrap()).unwrap();
+    assert_eq!(sidecar["parameters"]["mode"], "partial harmonization");
+}
+
+#[test]
+fn cli_crowd_writes_one_scene_or_a_folder() {
+    let fx = fixture();
+    let g = generator();
+    let dir = scratch("crowd");
+    let glb = dir.join("crowd.glb");
+    let log = sinmdm_ok(path_args(&[&"crowd", &fx.model, &"-o", &glb, &"--count", &"4", &"--seconds", &"1"]));
+    println!("{log}");
+    validate_gltf(&glb);
+    let doc = gltf::Gltf::open(&glb).expect("the crowd reads back");
+    assert_eq!(doc.animations().count(), 1, "one animation drives the crowd");
+    let skins = doc.skins().count();
+    assert_eq!(skins, 4, "one skeleton instance per member");
+
+    let folder = dir.join("crowd");
+    sinmdm_ok(path_args(&[&"crowd", &fx.model, &"-o", &folder, &"--count", &"3", &"--spacing", &"3"]));
+    let files: Vec<PathBuf> = (0..3).map(|i| folder.join(format!("crowd_{i:02}.bvh"))).collect();
+    let motions: Vec<_> = files.iter().map(|p| read_motion(p)).collect();
+    for (i, m) in motions.iter().enumerate() {
+        assert_eq!(m.frame_count(), 41);
+        for (j, n) in motions.iter().enumerate().take(i) {
+            let root_x = |m: &sinmdm::motion::Motion| m.frames.row(0)[0];
+            assert!((root_x(m) - root_x(n)).abs() > 1.0, "members {i} and {j} overlap");
+            let (a, b) = (output_features(&files[i], &g).0, output_features(&files[j], &g).0);
+            let (d, _) = max_diff(&a, &b, |c, _| c < a.channels() - 6);
+            assert!(d > 1e-2, "members {i} and {j} differ by {d}");
+        }
+    }
+}
+
+#[test]
+fn cli_bad_input_fails_cleanly() {
+    let fx = fixture();
+    let dir = scratch("errors");
+    let out = dir.join("x.bvh");
+    let cmu = data("cmu_12_01_walk.bvh");
+    let missing = dir.join("missing.bvh");
+
+    let e = sinmdm_fails(path_args(&[&"inbetween", &fx.model, &"--ref", &missing, &"-o", &out]));
+    assert!(e.contains("missing.bvh"), "{e}");
+    let e = sinmdm_fails(path_args(&[&"inbetween", &missing, &"--ref", &fx.walk, &"-o", &out]));
+    assert!(e.contains("missing.bvh"), "{e}");
+
+    let e = sinmdm_fails(path_args(&[&"compose", &fx.model, &"--ref", &cmu, &"-o", &out, &"--joints", &"upper-body"]));
+    assert!(e.contains("not on the model's skeleton") && e.contains("'Hips'") && e.contains("'DEF-hips'"), "{e}");
+    let e = sinmdm_fails(path_args(&[&"harmonize", &"--style", &fx.model, &"--content", &cmu, &"-o", &out]));
+    assert!(e.contains("not on the model's skeleton"), "{e}");
+
+    for (keep, want) in [("", "no ranges given"), ("20-10", "inverted"), ("5-5", "empty"), ("0-2s", "outside the clip"), ("0-abc", "not a frame number")] {
+        let e = sinmdm_fails(path_args(&[&"inbetween", &fx.model, &"--ref", &fx.walk, &"-o", &out, &"--keep", &keep]));
+        assert!(e.contains(want), "--keep '{keep}': {e}");
+    }
+    let e = sinmdm_fails(path_args(&[&"inbetween", &fx.model, &"--ref", &fx.walk, &"-o", &out, &"--keep", &"0-end"]));
+    assert!(e.contains("nothing is left to synthesize"), "{e}");
+
+    let e = sinmdm_fails(path_args(&[&"compose", &fx.model, &"--ref", &fx.walk, &"-o", &out, &"--joints", &"DEF-hed,DEF-neck"]));
+    assert!(e.contains("no joint named 'DEF-hed'") && e.contains("DEF-head"), "{e}");
+    let e = sinmdm_fails(path_args(&[&"compose", &fx.model, &"--ref", &fx.walk, &"-o", &out, &"--joints", &"Tail*"]));
+    assert!(e.contains("no joint matches 'Tail*'"), "{e}");
+
+    let e = sinmdm_fails(path_args(&[&"expand", &fx.model, &"--ref", &fx.walk, &"-o", &out, &"--before", &"2 m"]));
+    assert!(e.contains("'2 m'"), "{e}");
+    let e = sinmdm_fails(path_args(&[&"crowd", &fx.model, &"-o", &out, &"--count", &"0"]));
+    assert!(e.contains("--count"), "{e}");
+
+    // A truncated copy of the model.
+    let bytes = std::fs::read(&fx.model).unwrap();
+    let broken = dir.join("broken.model");
+    std::fs::write(&broken, &bytes[..bytes.len() / 2]).unwrap();
+    for cmd in ["inbetween", "expand", "compose"] {
+        let mut args = path_args(&[&cmd, &broken, &"--ref", &fx.walk, &"-o", &out]);
+        if cmd == "compose" {
+            args.push("--trajectory".into());
+        }
+        let e = sinmdm_fails(args);
+        assert!(e.contains("broken.model"), "{cmd}: {e}");
+    }
+    let e = sinmdm_fails(path_args(&[&"crowd", &broken, &"-o", &out, &"--count", &"2"]));
+    assert!(e.contains("broken.model"), "{e}");
+    let e = sinmdm_fails(path_args(&[&"harmonize", &"--style", &broken, &"--content", &fx.walk, &"-o", &out]));
+    assert!(e.contains("broken.model"), "{e}");
+    println!("corrupted model: {}", e.trim());
+}
+
+#[test]
+fn cli_help_shows_an_example_for_every_application() {
+    for cmd in ["crowd", "inbetween", "expand", "compose", "harmonize"] {
+        let out = sinmdm([cmd, "--help"]);
+        let text = String::from_utf8_lossy(&out.stdout);
+        assert!(out.status.success(), "{}", stderr(&out));
+        assert!(text.contains("Example") && text.contains(&format!("sinmdm {cmd} ")), "{cmd}: {text}");
+    }
+    assert!(sinmdm_bin().exists());
+}
+
+#[test]
+#[ignore]
+fn probe() {
+    use sinmdm::model::sampler::{Ilvr, SampleHooks, SamplerKind};
+    let fx = fixture();
+    let dir = scratch("probe");
+    for steps in ["150", "600"] {
+        let model = dir.join(format!("m{steps}.model"));
+        sinmdm_ok(path_args(&[&"train", &fx.walk, &"-o", &model, &"--preset", &"tiny", &"--steps", &steps]));
+        let g = Generator::load(&model, &device(DeviceKind::Flex).unwrap()).unwrap();
+        let r = reference(&fx.novel, g.meta());
+        let y = sinmdm::apps::reference::Reference::truncated(&r, 40).unwrap().features;
+        let free3 = g.sample_features(&GenerateOptions::new(40, 3, 1), &mut quiet()).unwrap();
+        let free_b = g.sample_features(&GenerateOptions::new(40, 1, 2), &mut quiet()).unwrap().item(0);
+        let all = |_: usize, _: usize| true;
+        println!("steps {steps}: items {:.3} {:.3}, seeds {:.3}", max_diff(&free3.item(0), &free3.item(1), all).0, max_diff(&free3.item(1), &free3.item(2), all).0, max_diff(&free3.item(0), &free_b, all).0);
+        for sampler in [SamplerKind::Ddim { steps: 50 }, SamplerKind::RespacedDdpm { steps: 50 }, SamplerKind::RespacedDdpm { steps: 200 }] {
+            let mut o = GenerateOptions::new(40, 2, 11);
+            o.sampler = sampler;
+            let free = g.sample_features(&o, &mut quiet()).unwrap();
+            o.hooks = SampleHooks { keep: None, ilvr: Some(Ilvr::new(y.clone()).unwrap()) };
+            let h = g.sample_features(&o, &mut quiet()).unwrap();
+            println!("  {sampler:?}: ilvr {:.3} {:.3}  free {:.3} {:.3}  walk-vs-novel {:.3}", low_pass_distance(&h.item(0), &y), low_pass_distance(&h.item(1), &y), low_pass_distance(&free.item(0), &y), low_pass_distance(&free.item(1), &y), low_pass_distance(&reference(&fx.walk, g.meta()).features, &y));
+        }
+    }
+}

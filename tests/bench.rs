@@ -1,0 +1,82 @@
+//! `sinmdm bench run --quick` end to end on the shipped clips (bench/manifest_quick.toml): the
+//! tables, CSV, JSON and radar PNG are written and hold numbers; a second run reuses the cache.
+
+use crate::util::{root, scratch, sinmdm_ok};
+
+#[test]
+fn quick_bench_writes_tables_and_reuses_the_cache() {
+    let dir = scratch("bench_quick");
+    let (out, cache) = (dir.join("results"), dir.join("cache"));
+    let manifest = root().join("bench/manifest_quick.toml");
+    let run = || {
+        sinmdm_ok([
+            "bench".as_ref(),
+            "run".as_ref(),
+            manifest.as_os_str(),
+            "--quick".as_ref(),
+            "--out".as_ref(),
+            out.as_os_str(),
+            "--cache".as_ref(),
+            cache.as_os_str(),
+        ])
+    };
+    let log = run();
+    println!("{log}");
+    let md = std::fs::read_to_string(out.join("quick.md")).expect("quick.md written");
+    let csv = std::fs::read_to_string(out.join("quick.csv")).expect("quick.csv written");
+    let json: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out.join("quick.json")).expect("quick.json written"))
+            .expect("quick.json is JSON");
+    let png = std::fs::read(out.join("quick_radar.png")).expect("radar written");
+    assert_eq!(&png[1..4], b"PNG");
+    assert!(png.len() > 10_000, "the radar has content ({} bytes)", png.len());
+
+    assert!(md.contains("sinmdm bench run") && md.contains("--quick"), "{md}");
+    assert!(md.contains("| cmu_12_01_walk | sinmdm-tiny |"), "{md}");
+    assert!(md.contains("| quaternius_walk_loop | sinmdm-tiny |"), "{md}");
+    assert!(md.contains("![radar](quick_radar.png)"));
+
+    let lines: Vec<&str> = csv.lines().collect();
+    let header: Vec<&str> = lines[0].split(',').collect();
+    let col = |name: &str| {
+        header
+            .iter()
+            .position(|h| *h == name)
+            .unwrap_or_else(|| panic!("no column {name} in {header:?}"))
+    };
+    let rows: Vec<Vec<&str>> = lines[1..].iter().map(|l| l.split(',').collect()).collect();
+    let tiny: Vec<&Vec<&str>> = rows.iter().filter(|r| r[1] == "sinmdm-tiny").collect();
+    // Two clips and the mean line.
+    assert_eq!(tiny.len(), 3, "{csv}");
+    for r in &tiny {
+        assert_eq!(r.len(), header.len());
+        let num = |name: &str| -> f64 {
+            r[col(name)]
+                .parse()
+                .unwrap_or_else(|_| panic!("{name} = '{}' is not a number", r[col(name)]))
+        };
+        let cov = num("coverage_mean");
+        assert!((0.0..=100.0).contains(&cov), "{cov}");
+        assert!(num("global_diversity_mean") > 0.0);
+        assert!(num("smoothness_diff_mean") >= 0.0);
+        assert!(num("train_s") > 0.0);
+        assert!(num("sample_s_per_motion_s") > 0.0);
+        if r[0] != "mean" {
+            assert_eq!(num("steps"), 40.0);
+            assert!(num("peak_rss_mib") > 10.0);
+        }
+    }
+    let clip_rows = rows.iter().filter(|r| r[0] != "mean").count();
+    assert_eq!(json["rows"].as_array().map(Vec::len), Some(clip_rows));
+    assert!(json["rows"][0]["report"]["coverage"]["per_sample"].is_array());
+    let genmm = rows.iter().any(|r| r[1] == "genmm");
+    println!("GenMM anchors scored: {genmm}");
+    if !genmm {
+        assert!(md.contains("GenMM anchors") && md.contains("skipped"), "{md}");
+    }
+
+    // Second run: both models come from the cache.
+    run();
+    let md = std::fs::read_to_string(out.join("quick.md")).unwrap();
+    assert_eq!(md.matches("(cached)").count(), 2, "{md}");
+}
