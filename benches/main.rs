@@ -3,4 +3,4 @@
 
 mod benchmarks;
 
-criterion::criterion_main!(benchmarks::unet_step::group);
+criterion::criterion_main!(benchmarks::unet_step::group, benchmarks::metrics::group);

@@ -25,5 +25,5 @@ pub use pipeline::{
     TrainingData, features_from_model, features_to_model, prepare, source_hash,
 };
 pub use sinmdm_model as model;
-pub use stream::{MotionStream, StreamFrame, StreamOptions};
 pub use sinmdm_motion as motion;
+pub use stream::{MotionStream, StreamFrame, StreamOptions};

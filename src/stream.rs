@@ -5,7 +5,9 @@
 //! Seams: every chunk after the first is inpainted against the end of the previous one. Chunk
 //! k samples `chunk_frames` frames; its first `overlap` frames are the last `overlap` feature
 //! frames of chunk k−1, kept with a soft mask K (hook A, MODEL.md §3): K = 1 on the first
-//! `hard = max(1, overlap/2)` frames, then a half-cosine down to 0 at frame `overlap`, 0 after.
+//! `overlap − ramp` frames, then a half-cosine down to 0 at frame `overlap`, 0 after. Long
+//! ramps blend best (the cross-fade's acceleration falls with the square of its length), so
+//! the default holds only 2 frames exactly and ramps over the remaining 30.
 //! Of each chunk only the first `stride = chunk_frames − overlap` frames are handed out; the
 //! held-back tail is what the next chunk starts from. The first frames of chunk k therefore
 //! *are* the frames that would have followed in chunk k−1 (K = 1 returns the reference exactly),
@@ -46,12 +48,13 @@ pub struct StreamOptions {
 }
 
 impl Default for StreamOptions {
-    /// 120-frame chunks (4 s at 30 fps) with a 30-frame overlap, DDIM with 50 steps, seed 0.
+    /// 120-frame chunks (4 s at 30 fps) with a 32-frame overlap ramped over its last 30,
+    /// DDIM with 50 steps, seed 0.
     fn default() -> Self {
         StreamOptions {
             chunk_frames: 120,
-            overlap: 30,
-            ramp: 15,
+            overlap: 32,
+            ramp: 30,
             sampler: SamplerKind::Ddim { steps: 50 },
             seed: 0,
         }
@@ -196,7 +199,10 @@ impl<G: Borrow<Generator>> MotionStream<G> {
                 for ch in 0..c {
                     reference[ch * frames..ch * frames + overlap].copy_from_slice(tail.channel(ch));
                 }
-                Some(KeepMask::new(mask.clone(), ModelFeatures::new(c, frames, reference)?)?)
+                Some(KeepMask::new(
+                    mask.clone(),
+                    ModelFeatures::new(c, frames, reference)?,
+                )?)
             }
             _ => None,
         };
@@ -236,10 +242,15 @@ impl<G: Borrow<Generator>> MotionStream<G> {
             self.tail = Some(ModelFeatures::new(c, overlap, tail)?);
         }
         for pose in &clip.poses[..stride] {
-            let mut translations: Vec<Vec3> = pose.translations.iter().map(|t| t.as_vec3()).collect();
+            let mut translations: Vec<Vec3> =
+                pose.translations.iter().map(|t| t.as_vec3()).collect();
             translations[0] = (pose.translations[0] + shift).as_vec3();
             self.ready.push_back(StreamFrame {
-                rotations: pose.rotations.iter().map(|q: &DQuat| q.as_quat().normalize()).collect(),
+                rotations: pose
+                    .rotations
+                    .iter()
+                    .map(|q: &DQuat| q.as_quat().normalize())
+                    .collect(),
                 root: translations[0],
                 translations,
             });
@@ -282,7 +293,10 @@ mod tests {
     fn keep_weights_hold_then_ramp_down() {
         let w = keep_weights(12, 6, 3);
         assert_eq!(&w[..3], &[1.0, 1.0, 1.0]);
-        assert!(w[3] < 1.0 && w[3] > w[4] && w[4] > w[5] && w[5] > 0.0, "{w:?}");
+        assert!(
+            w[3] < 1.0 && w[3] > w[4] && w[4] > w[5] && w[5] > 0.0,
+            "{w:?}"
+        );
         assert!(w[6..].iter().all(|&v| v == 0.0));
         // The half-cosine is symmetric about 1/2.
         assert!((w[3] + w[5] - 1.0).abs() < 1e-6 && (w[4] - 0.5).abs() < 1e-6);

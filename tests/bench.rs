@@ -29,11 +29,21 @@ fn quick_bench_writes_tables_and_reuses_the_cache() {
             .expect("quick.json is JSON");
     let png = std::fs::read(out.join("quick_radar.png")).expect("radar written");
     assert_eq!(&png[1..4], b"PNG");
-    assert!(png.len() > 10_000, "the radar has content ({} bytes)", png.len());
+    assert!(
+        png.len() > 10_000,
+        "the radar has content ({} bytes)",
+        png.len()
+    );
 
-    assert!(md.contains("sinmdm bench run") && md.contains("--quick"), "{md}");
+    assert!(
+        md.contains("sinmdm bench run") && md.contains("--quick"),
+        "{md}"
+    );
     assert!(md.contains("| cmu_12_01_walk | sinmdm-tiny |"), "{md}");
-    assert!(md.contains("| quaternius_walk_loop | sinmdm-tiny |"), "{md}");
+    assert!(
+        md.contains("| quaternius_walk_loop | sinmdm-tiny |"),
+        "{md}"
+    );
     assert!(md.contains("![radar](quick_radar.png)"));
 
     let lines: Vec<&str> = csv.lines().collect();
@@ -72,7 +82,10 @@ fn quick_bench_writes_tables_and_reuses_the_cache() {
     let genmm = rows.iter().any(|r| r[1] == "genmm");
     println!("GenMM anchors scored: {genmm}");
     if !genmm {
-        assert!(md.contains("GenMM anchors") && md.contains("skipped"), "{md}");
+        assert!(
+            md.contains("GenMM anchors") && md.contains("skipped"),
+            "{md}"
+        );
     }
 
     // Second run: both models come from the cache.

@@ -26,7 +26,9 @@ fn write_npy(path: &Path, shape: &[usize], data: &[f32]) {
 
 /// A smooth random walk `[frames, dim]` (deterministic).
 fn random_walk(frames: usize, dim: usize, seed: u64) -> Vec<f32> {
-    let mut state = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+    let mut state = seed
+        .wrapping_mul(6364136223846793005)
+        .wrapping_add(1442695040888963407);
     let mut next = || {
         state = state
             .wrapping_mul(6364136223846793005)
@@ -46,7 +48,10 @@ fn random_walk(frames: usize, dim: usize, seed: u64) -> Vec<f32> {
 
 fn json_of(stdout: &[u8]) -> serde_json::Value {
     serde_json::from_slice(stdout).unwrap_or_else(|e| {
-        panic!("stdout is not JSON ({e}): {}", String::from_utf8_lossy(stdout))
+        panic!(
+            "stdout is not JSON ({e}): {}",
+            String::from_utf8_lossy(stdout)
+        )
     })
 }
 
@@ -75,7 +80,10 @@ fn eval_features_gt_against_itself() {
     ]);
     assert!(out.status.success(), "{}", stderr(&out));
     let text = String::from_utf8_lossy(&out.stdout);
-    assert!(text.starts_with("{\"coverage\":"), "metrics come first, in order: {text}");
+    assert!(
+        text.starts_with("{\"coverage\":"),
+        "metrics come first, in order: {text}"
+    );
     let j = json_of(&out.stdout);
     for key in [
         "coverage",
@@ -106,10 +114,12 @@ fn eval_features_gt_against_itself() {
     assert_eq!(j["info"]["sample_frames"], 2 * m);
     assert_eq!(j["info"]["protocol"], "sinmdm");
     assert_eq!(j["info"]["feature_slice"], "[0, 8) of 8");
-    assert!(j["info"]["sources"]["samples"][0]
-        .as_str()
-        .unwrap()
-        .ends_with("samples.npy"));
+    assert!(
+        j["info"]["sources"]["samples"][0]
+            .as_str()
+            .unwrap()
+            .ends_with("samples.npy")
+    );
 
     // The table form, with --drop-last.
     let out = sinmdm([
@@ -143,12 +153,20 @@ fn eval_features_errors_are_clear() {
         ])
     };
     let e = run("short.npy", "ok.npy");
-    assert!(e.contains("GT has 20 frames") && e.contains("at least 31"), "{e}");
+    assert!(
+        e.contains("GT has 20 frames") && e.contains("at least 31"),
+        "{e}"
+    );
     let e = run("gt.npy", "d3.npy");
     assert!(e.contains("expected 4 channels, found 3"), "{e}");
     let e = run("gt.npy", "missing.npy");
     assert!(e.contains("missing.npy: no such file"), "{e}");
-    let e = sinmdm_fails(["eval", "--features", data("cmu_12_01_walk.bvh").to_str().unwrap(), "x.npy"]);
+    let e = sinmdm_fails([
+        "eval",
+        "--features",
+        data("cmu_12_01_walk.bvh").to_str().unwrap(),
+        "x.npy",
+    ]);
     assert!(e.contains("expected a .npy or .safetensors"), "{e}");
     let e = sinmdm_fails(["eval", "model.model"]);
     assert!(e.contains("--gt"), "{e}");
@@ -212,7 +230,10 @@ fn eval_bvh_samples_recut_from_the_gt() {
     let twice = [1..521, 1..521];
     let recut = [201..521, 1..521, 1..201];
     let eval = |name: &str, segments: &[std::ops::Range<usize>], continuous: bool| {
-        let (a, b) = (dir.join(format!("{name}_a.bvh")), dir.join(format!("{name}_b.bvh")));
+        let (a, b) = (
+            dir.join(format!("{name}_a.bvh")),
+            dir.join(format!("{name}_b.bvh")),
+        );
         recut_bvh(&gt, &twice, continuous, None, &a);
         recut_bvh(&gt, segments, continuous, None, &b);
         let out = sinmdm([
@@ -244,7 +265,11 @@ fn eval_bvh_samples_recut_from_the_gt() {
     assert_eq!(j["info"]["gt_frames"], 131);
     assert_eq!(j["info"]["sample_frames"], 260);
     // Every sample frame is a GT frame, up to the contact labels at the seams.
-    assert!(mean(&j, "nearest_frame") < 0.05, "{}", mean(&j, "nearest_frame"));
+    assert!(
+        mean(&j, "nearest_frame") < 0.05,
+        "{}",
+        mean(&j, "nearest_frame")
+    );
     assert!(mean(&j, "global_diversity") < 0.05);
     assert_eq!(j["fidelity"]["pass"], true, "{}", j["fidelity"]);
     let skate = mean(&j, "foot_skate");
@@ -255,7 +280,10 @@ fn eval_bvh_samples_recut_from_the_gt() {
     let t = eval("teleport", &recut, false);
     assert_eq!(mean(&t, "nearest_frame"), mean(&j, "nearest_frame"));
     let (smooth, jumpy) = (mean(&j, "smoothness_diff"), mean(&t, "smoothness_diff"));
-    assert!(jumpy > 100.0 * smooth, "stitched {smooth:e}, teleporting {jumpy:e}");
+    assert!(
+        jumpy > 100.0 * smooth,
+        "stitched {smooth:e}, teleporting {jumpy:e}"
+    );
 }
 
 #[test]
@@ -263,12 +291,21 @@ fn eval_bvh_frame_time_and_skeleton_checks() {
     let dir = scratch("eval_bvh_checks");
     let gt = data("cmu_12_01_walk.bvh");
     let s = dir.join("one_fps.bvh");
-    recut_bvh(&gt, &[1..41], false, Some("1.0"), &s);
+    recut_bvh(&gt, std::slice::from_ref(&(1..41)), false, Some("1.0"), &s);
     // Without --sample-fps: a warning, and the 40 rows are read as 40 s of motion.
-    let out = sinmdm(["eval".as_ref(), "--gt".as_ref(), gt.as_os_str(), s.as_os_str(), "--json".as_ref()]);
+    let out = sinmdm([
+        "eval".as_ref(),
+        "--gt".as_ref(),
+        gt.as_os_str(),
+        s.as_os_str(),
+        "--json".as_ref(),
+    ]);
     let err = stderr(&out);
     assert!(out.status.success(), "{err}");
-    assert!(err.contains("'Frame Time: 1.0'") && err.contains("--sample-fps"), "{err}");
+    assert!(
+        err.contains("'Frame Time: 1.0'") && err.contains("--sample-fps"),
+        "{err}"
+    );
     assert_eq!(json_of(&out.stdout)["info"]["sample_frames"], 39 * 30 + 1);
     // With it: 40 rows at 120 fps are 10 frames at 30 fps, too short for the metrics.
     let e = sinmdm_fails([
@@ -289,7 +326,12 @@ fn eval_bvh_frame_time_and_skeleton_checks() {
         data("quaternius_human-Walk_Loop.bvh").as_os_str(),
     ]);
     assert!(e.contains("same skeleton"), "{e}");
-    let e = sinmdm_fails(["eval".as_ref(), "--gt".as_ref(), gt.as_os_str(), "nope.bvh".as_ref()]);
+    let e = sinmdm_fails([
+        "eval".as_ref(),
+        "--gt".as_ref(),
+        gt.as_os_str(),
+        "nope.bvh".as_ref(),
+    ]);
     assert!(e.contains("nope.bvh: no such file"), "{e}");
 }
 
@@ -326,14 +368,27 @@ fn eval_model_samples_and_scores() {
         json_of(&out.stdout)
     };
     let j = run(&[]);
-    println!("tiny model: coverage {}, GD {}, fidelity {}", mean(&j, "coverage"), mean(&j, "global_diversity"), j["fidelity"]["pass"]);
+    println!(
+        "tiny model: coverage {}, GD {}, fidelity {}",
+        mean(&j, "coverage"),
+        mean(&j, "global_diversity"),
+        j["fidelity"]["pass"]
+    );
     assert_eq!(j["info"]["samples"], 2);
     assert_eq!(j["info"]["gt_frames"], 131);
     assert_eq!(j["info"]["sample_frames"], 262);
     assert_eq!(j["info"]["seed"], 10);
     assert!(j["info"]["sampler"].as_str().unwrap().contains("Ddim"));
-    assert!(j["info"]["sources"]["model"].as_str().unwrap().ends_with("walk.model"));
-    assert_eq!(j["smoothness_diff"]["per_sample"].as_array().unwrap().len(), 2);
+    assert!(
+        j["info"]["sources"]["model"]
+            .as_str()
+            .unwrap()
+            .ends_with("walk.model")
+    );
+    assert_eq!(
+        j["smoothness_diff"]["per_sample"].as_array().unwrap().len(),
+        2
+    );
     // A 10-step model is far from the data: the fidelity verdict must say so.
     assert_eq!(j["fidelity"]["pass"], false);
     let j = run(&["--length", "100", "--seed", "3"]);

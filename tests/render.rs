@@ -25,7 +25,15 @@ fn ink_rows(img: &render::Image, x0: u32, x1: u32, y0: u32, y1: u32) -> (u32, u3
 #[test]
 fn cmu_walk_sheet_cells_are_filled_by_an_upright_figure() {
     let clip = cmu_walk();
-    let img = render::render_sheet(&[&clip], 4, &RenderOptions { height: Some(240), ..RenderOptions::default() }).unwrap();
+    let img = render::render_sheet(
+        &[&clip],
+        4,
+        &RenderOptions {
+            height: Some(240),
+            ..RenderOptions::default()
+        },
+    )
+    .unwrap();
     // Four cells of a side-on walk are narrow: one row.
     let w = img.width() / 4;
     println!("sheet {}×{}", img.width(), img.height());
@@ -33,7 +41,10 @@ fn cmu_walk_sheet_cells_are_filled_by_an_upright_figure() {
         let bar = 5;
         let (top, bottom) = ink_rows(&img, c * w + 3, (c + 1) * w - 3, 2, img.height() - bar - 1);
         let fill = f64::from(bottom - top) / f64::from(img.height());
-        println!("cell {c}: figure rows {top}..{bottom} ({:.0}%)", 100.0 * fill);
+        println!(
+            "cell {c}: figure rows {top}..{bottom} ({:.0}%)",
+            100.0 * fill
+        );
         assert!(fill > 0.75, "cell {c} is filled {fill}");
     }
 }
@@ -42,18 +53,34 @@ fn cmu_walk_sheet_cells_are_filled_by_an_upright_figure() {
 fn glb_input_renders_like_the_bvh_it_came_from() {
     let clip = cmu_walk();
     let glb = to_glb_bytes(
-        &[ExportClip { clip: &clip, name: "walk".into(), root_offset: Default::default() }],
+        &[ExportClip {
+            clip: &clip,
+            name: "walk".into(),
+            root_offset: Default::default(),
+        }],
         &ExportOptions::default(),
     )
     .unwrap();
     let back = gltf_import::from_slice(&glb, None, Path::new("walk.glb")).unwrap();
     assert_eq!(back.clip.frame_count(), clip.frame_count());
-    let opts = RenderOptions { view: Some(View::SIDE), height: Some(160), ..RenderOptions::default() };
+    let opts = RenderOptions {
+        view: Some(View::SIDE),
+        height: Some(160),
+        ..RenderOptions::default()
+    };
     let a = render::render_still(&[&clip], 1.0, &opts).unwrap();
     let b = render::render_still(&[&back.clip], 1.0, &opts).unwrap();
     assert_eq!((a.width(), a.height()), (b.width(), b.height()));
-    let differing = a.rgba().chunks(4).zip(b.rgba().chunks(4)).filter(|(p, q)| p.iter().zip(q.iter()).any(|(x, y)| x.abs_diff(*y) > 24)).count();
+    let differing = a
+        .rgba()
+        .chunks(4)
+        .zip(b.rgba().chunks(4))
+        .filter(|(p, q)| p.iter().zip(q.iter()).any(|(x, y)| x.abs_diff(*y) > 24))
+        .count();
     let share = differing as f64 / (a.width() * a.height()) as f64;
-    println!("BVH vs GLB still: {differing} pixels differ ({:.3}%)", 100.0 * share);
+    println!(
+        "BVH vs GLB still: {differing} pixels differ ({:.3}%)",
+        100.0 * share
+    );
     assert!(share < 0.002, "{share}");
 }

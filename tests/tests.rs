@@ -1,4 +1,4 @@
-// Integration tests of the root package: one binary, one module per topic.
+//! Integration tests of the root package: one binary, one module per topic.
 
 // Shared helpers: the sinmdm binary, scratch folders, clip loading, the glTF validator.
 mod util;

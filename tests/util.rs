@@ -40,7 +40,9 @@ fn newest_source(dir: &Path) -> Option<SystemTime> {
         for e in entries.flatten() {
             let p = e.path();
             if p.is_dir() {
-                if p.file_name().is_some_and(|n| n != "target" && n != "node_modules") {
+                if p.file_name()
+                    .is_some_and(|n| n != "target" && n != "node_modules")
+                {
                     stack.push(p);
                 }
             } else if p.extension().is_some_and(|x| x == "rs")
@@ -73,7 +75,10 @@ pub fn sinmdm_bin() -> &'static Path {
         let fresh = matches!((built, sources), (Some(b), Some(s)) if b >= s);
         if !fresh {
             let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
-            let profile = profile_dir.file_name().and_then(|n| n.to_str()).unwrap_or("debug");
+            let profile = profile_dir
+                .file_name()
+                .and_then(|n| n.to_str())
+                .unwrap_or("debug");
             let target_dir = profile_dir.parent().expect("target/<profile> has a parent");
             let mut cmd = Command::new(cargo);
             cmd.current_dir(root())
@@ -119,7 +124,11 @@ where
 {
     let out = sinmdm(args);
     let err = stderr(&out);
-    assert!(out.status.success(), "sinmdm failed ({:?}):\n{err}", out.status);
+    assert!(
+        out.status.success(),
+        "sinmdm failed ({:?}):\n{err}",
+        out.status
+    );
     err
 }
 
@@ -132,7 +141,10 @@ where
 {
     let out = sinmdm(args);
     let err = stderr(&out);
-    assert!(!out.status.success(), "expected a failure, got success:\n{err}");
+    assert!(
+        !out.status.success(),
+        "expected a failure, got success:\n{err}"
+    );
     assert!(!err.contains("panicked"), "the binary panicked:\n{err}");
     assert!(err.contains("error"), "no error message:\n{err}");
     err
@@ -186,7 +198,10 @@ pub fn validate_gltf(path: &Path) {
             std::env::var("SINMDM_REQUIRE_VALIDATOR").as_deref() != Ok("1"),
             "SINMDM_REQUIRE_VALIDATOR=1 but node_modules/gltf-validator is missing (npm install)"
         );
-        println!("skipping glTF validation of {}: gltf-validator not installed", path.display());
+        println!(
+            "skipping glTF validation of {}: gltf-validator not installed",
+            path.display()
+        );
         return;
     }
     let out = Command::new("node")
@@ -198,14 +213,21 @@ pub fn validate_gltf(path: &Path) {
         Ok(o) => {
             let text = String::from_utf8_lossy(&o.stdout).into_owned() + &stderr(&o);
             println!("{}", text.trim());
-            assert!(o.status.success(), "{} fails validation:\n{text}", path.display());
+            assert!(
+                o.status.success(),
+                "{} fails validation:\n{text}",
+                path.display()
+            );
         }
         Err(e) => {
             assert!(
                 std::env::var("SINMDM_REQUIRE_VALIDATOR").as_deref() != Ok("1"),
                 "cannot run node: {e}"
             );
-            println!("skipping glTF validation of {}: cannot run node ({e})", path.display());
+            println!(
+                "skipping glTF validation of {}: cannot run node ({e})",
+                path.display()
+            );
         }
     }
 }

@@ -53,8 +53,16 @@ pub fn grid_offsets(count: usize, spacing: f64) -> Vec<DVec3> {
 pub fn default_spacing(generator: &Generator) -> f64 {
     let skeleton = &generator.meta().representation.skeleton;
     let world = fk::world_pose(skeleton, &fk::rest_pose(skeleton));
-    let lo = world.positions.iter().map(|p| p.y).fold(f64::INFINITY, f64::min);
-    let hi = world.positions.iter().map(|p| p.y).fold(f64::NEG_INFINITY, f64::max);
+    let lo = world
+        .positions
+        .iter()
+        .map(|p| p.y)
+        .fold(f64::INFINITY, f64::min);
+    let hi = world
+        .positions
+        .iter()
+        .map(|p| p.y)
+        .fold(f64::NEG_INFINITY, f64::max);
     let h = if hi > lo { hi - lo } else { 0.0 };
     (1.2 * h).max(0.5)
 }
@@ -73,9 +81,17 @@ pub fn crowd(
         )));
     }
     if sampling.count == 0 {
-        return Err(Error::Invalid("crowd: the crowd needs at least one member".into()));
+        return Err(Error::Invalid(
+            "crowd: the crowd needs at least one member".into(),
+        ));
     }
-    let features = sample(generator, frames, sampling, SampleHooks::default(), progress)?;
+    let features = sample(
+        generator,
+        frames,
+        sampling,
+        SampleHooks::default(),
+        progress,
+    )?;
     let offsets = grid_offsets(features.len(), spacing);
     features
         .iter()

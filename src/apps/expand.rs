@@ -41,11 +41,7 @@ impl Expansion {
 
 /// The padded reference `[C, p + L + q]` (see the module header); `root` is the first channel of
 /// the root slot, whose `v_x` (`root`) and `v_z` (`root + 2`) are zeroed in the padding.
-pub fn padded_reference(
-    y: &ModelFeatures,
-    root: usize,
-    exp: &Expansion,
-) -> Result<ModelFeatures> {
+pub fn padded_reference(y: &ModelFeatures, root: usize, exp: &Expansion) -> Result<ModelFeatures> {
     let (c, l) = (y.channels(), y.frames());
     let total = exp.total(l);
     let tail = l.saturating_sub(2);
@@ -126,7 +122,13 @@ mod tests {
     #[test]
     fn mask_and_padding_follow_the_reference_rule() {
         let exp = Expansion::paper(41);
-        assert_eq!(exp, Expansion { before: 6, after: 6 });
+        assert_eq!(
+            exp,
+            Expansion {
+                before: 6,
+                after: 6
+            }
+        );
         let k = expansion_mask(2, 41, &exp).unwrap();
         let row = k.channel(1);
         assert_eq!(row.len(), 53);
@@ -140,11 +142,27 @@ mod tests {
         assert_eq!(row[30], 1.0);
         assert!(row[47..].iter().all(|&v| v == 0.0));
         // Prefix only: no ramp at the end.
-        let k = expansion_mask(1, 10, &Expansion { before: 3, after: 0 }).unwrap();
+        let k = expansion_mask(
+            1,
+            10,
+            &Expansion {
+                before: 3,
+                after: 0,
+            },
+        )
+        .unwrap();
         assert_eq!(k.channel(0)[12], 1.0);
 
         let y = ModelFeatures::new(2, 3, vec![1.0, 2.0, 3.0, 4.0, 5.0, 6.0]).unwrap();
-        let p = padded_reference(&y, 0, &Expansion { before: 2, after: 1 }).unwrap();
+        let p = padded_reference(
+            &y,
+            0,
+            &Expansion {
+                before: 2,
+                after: 1,
+            },
+        )
+        .unwrap();
         assert_eq!(p.channel(0), &[0.0, 0.0, 1.0, 2.0, 3.0, 0.0]);
         assert_eq!(p.channel(1), &[4.0, 4.0, 4.0, 5.0, 6.0, 5.0]);
     }

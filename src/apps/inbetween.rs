@@ -86,6 +86,6 @@ mod tests {
         assert!((k.channel(2)[9] - 0.1).abs() < 1e-6);
         assert_eq!(k.channel(2)[30], 0.0);
         assert_eq!(k.channel(2)[40], 1.0);
-        assert!(inbetween_mask(3, 41, &[0..41]).is_err());
+        assert!(inbetween_mask(3, 41, std::slice::from_ref(&(0..41))).is_err());
     }
 }

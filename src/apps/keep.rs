@@ -116,7 +116,7 @@ mod tests {
     #[test]
     fn short_kept_parts_take_the_smaller_ramp() {
         // A 4-frame kept island between two gaps: ramps from both sides meet.
-        let k = temporal_keep(12, &[4..8], INBETWEEN_RAMP);
+        let k = temporal_keep(12, std::slice::from_ref(&(4..8)), INBETWEEN_RAMP);
         assert_eq!(&k[4..8], &[0.0, 0.1, 0.2, 0.1]);
         assert_eq!(k[3], 0.0);
         assert_eq!(k[8], 0.0);
@@ -129,8 +129,18 @@ mod tests {
         assert_eq!(k.channel(1), &[1.0, 1.0, 1.0]);
         assert!(check_mask(&k, "test").is_ok());
         let all = unite(&[1.0; 3], &[0.0; 2]).unwrap();
-        assert!(check_mask(&all, "test").unwrap_err().to_string().contains("nothing is left"));
+        assert!(
+            check_mask(&all, "test")
+                .unwrap_err()
+                .to_string()
+                .contains("nothing is left")
+        );
         let none = unite(&[0.0; 3], &[0.0; 2]).unwrap();
-        assert!(check_mask(&none, "test").unwrap_err().to_string().contains("nothing is kept"));
+        assert!(
+            check_mask(&none, "test")
+                .unwrap_err()
+                .to_string()
+                .contains("nothing is kept")
+        );
     }
 }

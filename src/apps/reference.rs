@@ -17,8 +17,8 @@ use sinmdm_motion::metrics::Features as MotionFeatures;
 use sinmdm_motion::representation::{
     self, EncodeOptions, LayoutKind, RepresentationMeta, SLOT_WIDTH, SlotKind,
 };
-use sinmdm_motion::{fk, resample};
 use sinmdm_motion::{Clip, Skeleton};
+use sinmdm_motion::{fk, resample};
 use std::ops::Range;
 
 /// Checks that `reference` is the model's skeleton: same joint count, and per joint the same
@@ -28,7 +28,9 @@ pub fn check_skeleton(model: &Skeleton, reference: &Skeleton) -> Result<()> {
     let first = (0..model.len().min(reference.len())).find_map(|j| {
         let (m, r) = (model.joint(j), reference.joint(j));
         let name = |p: Option<usize>, s: &Skeleton| {
-            p.map_or("none (root)".to_string(), |p| format!("'{}'", s.joint(p).name))
+            p.map_or("none (root)".to_string(), |p| {
+                format!("'{}'", s.joint(p).name)
+            })
         };
         if m.name != r.name {
             Some(format!(
@@ -65,7 +67,9 @@ pub fn check_skeleton(model: &Skeleton, reference: &Skeleton) -> Result<()> {
     });
     match (count, first) {
         (None, None) => Ok(()),
-        (Some(c), Some(f)) => Err(Error::Invalid(format!("{intro}: {c}; first difference: {f}"))),
+        (Some(c), Some(f)) => Err(Error::Invalid(format!(
+            "{intro}: {c}; first difference: {f}"
+        ))),
         (Some(c), None) => Err(Error::Invalid(format!(
             "{intro}: {c} (the first {} agree)",
             model.len().min(reference.len())

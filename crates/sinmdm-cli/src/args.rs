@@ -422,6 +422,9 @@ pub struct RenderArgs {
     /// GIF frame rate (default: the clip's, or a whole fraction of it up to 50 fps).
     #[arg(long)]
     pub fps: Option<f64>,
+    /// GIF camera: auto (follow the root when the motion travels far), fixed or follow.
+    #[arg(long, default_value = "auto")]
+    pub camera: String,
     /// glTF input: which animation (index; default the first).
     #[arg(long)]
     pub animation: Option<usize>,

@@ -7,8 +7,27 @@ use burn::tensor::Distribution;
 use sinmdm_kernels::*;
 use std::time::Instant;
 
+/// Process CPU time (user + system) in ms, from /proc/self/stat (clock ticks of 10 ms).
+fn cpu_ms() -> f64 {
+    let stat = std::fs::read_to_string("/proc/self/stat").unwrap_or_default();
+    let fields: Vec<&str> = stat
+        .rsplit(')')
+        .next()
+        .unwrap_or("")
+        .split_whitespace()
+        .collect();
+    let ticks = |i: usize| {
+        fields
+            .get(i)
+            .and_then(|v| v.parse::<f64>().ok())
+            .unwrap_or(0.0)
+    };
+    (ticks(11) + ticks(12)) * 10.0
+}
+
 fn time(name: &str, iters: usize, mut f: impl FnMut()) {
     f();
+    let c0 = cpu_ms();
     let mut ts: Vec<f64> = (0..iters)
         .map(|_| {
             let s = Instant::now();
@@ -16,8 +35,13 @@ fn time(name: &str, iters: usize, mut f: impl FnMut()) {
             s.elapsed().as_secs_f64() * 1e3
         })
         .collect();
+    let cpu = (cpu_ms() - c0) / iters as f64;
     ts.sort_by(f64::total_cmp);
-    println!("{name:44} {:8.2} ms (min {:.2})", ts[ts.len() / 2], ts[0]);
+    println!(
+        "{name:44} {:8.2} ms (min {:.2}, cpu {cpu:.1} ms/iter)",
+        ts[ts.len() / 2],
+        ts[0]
+    );
 }
 
 fn rnd<const D: usize>(shape: [usize; D], dev: &Device) -> Tensor<D> {
@@ -25,7 +49,10 @@ fn rnd<const D: usize>(shape: [usize; D], dev: &Device) -> Tensor<D> {
 }
 
 fn main() {
-    let args: Vec<usize> = std::env::args().skip(1).filter_map(|a| a.parse().ok()).collect();
+    let args: Vec<usize> = std::env::args()
+        .skip(1)
+        .filter_map(|a| a.parse().ok())
+        .collect();
     let (b, f, c) = (
         *args.first().unwrap_or(&64),
         *args.get(1).unwrap_or(&128),
@@ -38,6 +65,16 @@ fn main() {
     let x = rnd([b, f, c], &dev);
     let w = rnd([c, c, 3], &dev);
     let bias = rnd([c], &dev);
+    let a2 = rnd([b * f, 3 * c], &dev);
+    let w2d = rnd([3 * c, c], &dev);
+    time("matmul 2D [BF,3C]x[3C,C] fwd", iters, || {
+        let _ = a2.clone().matmul(w2d.clone()).into_data();
+    });
+    let a3 = rnd([b, f, 3 * c], &dev);
+    let w3 = w2d.clone().unsqueeze::<3>();
+    time("matmul batched [B,F,3C]x[1,3C,C] fwd", iters, || {
+        let _ = a3.clone().matmul(w3.clone()).into_data();
+    });
     time("conv_k3 fwd (fused)", iters, || {
         let _ = conv_k3(x.clone(), w.clone(), bias.clone()).into_data();
     });
@@ -51,7 +88,43 @@ fn main() {
         let _ = conv_k3(xa.clone(), wa.clone(), ba.clone()).sum().backward();
     });
     time("conv_k3 f+b (burn conv1d)", 3, || {
-        let _ = conv_k3_reference(xa.clone(), wa.clone(), ba.clone()).sum().backward();
+        let _ = conv_k3_reference(xa.clone(), wa.clone(), ba.clone())
+            .sum()
+            .backward();
+    });
+    let spec = GroupNormSpec {
+        groups: 32,
+        eps: 1e-5,
+        activation: Activation::Silu,
+    };
+    let sa = rnd([b, c], &ad).require_grad();
+    let ta = rnd([b, c], &ad).require_grad();
+    time("group_norm_act f+b (fused)", iters, || {
+        let _ = group_norm_act(xa.clone(), sa.clone(), ta.clone(), spec)
+            .sum()
+            .backward();
+    });
+    time("group_norm_act f+b (burn ops)", iters, || {
+        let _ = group_norm_act_reference(xa.clone(), sa.clone(), ta.clone(), spec)
+            .sum()
+            .backward();
+    });
+    let s = rnd([b, c], &dev);
+    time("group_norm_act fwd (fused)", iters, || {
+        let _ = group_norm_act(x.clone(), s.clone(), s.clone(), spec).into_data();
+    });
+    let h = c / 64;
+    let vsa = rnd([b, f, c + h], &ad).require_grad();
+    let rpe = rnd([h, 3], &ad).require_grad();
+    time("window_attention f+b (fused)", iters, || {
+        let _ = window_attention(vsa.clone(), rpe.clone(), h)
+            .sum()
+            .backward();
+    });
+    time("window_attention f+b (burn ops)", iters, || {
+        let _ = window_attention_reference(vsa.clone(), rpe.clone(), h)
+            .sum()
+            .backward();
     });
     let x2 = rnd([b * f, c], &ad).require_grad();
     let w2 = rnd([c, c], &ad).require_grad();

@@ -6,8 +6,8 @@
 use burn::prelude::Tensor;
 use burn::tensor::DispatchTensor;
 use burn_autodiff::Autodiff;
-use burn_backend::tensor::FloatTensor;
 use burn_autodiff::checkpoint::strategy::NoCheckpointing;
+use burn_backend::tensor::FloatTensor;
 use burn_dispatch::{
     BackendTensor, DispatchAutodiffContext, DispatchTensorKind, GradientCheckpointingStrategy,
 };

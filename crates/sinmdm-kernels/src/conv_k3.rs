@@ -14,14 +14,6 @@
 use burn::prelude::*;
 use burn::tensor::module::conv1d;
 use burn::tensor::ops::ConvOptions;
-use burn_autodiff::checkpoint::base::Checkpointer;
-use burn_autodiff::checkpoint::strategy::NoCheckpointing;
-use burn_autodiff::grads::Gradients;
-use burn_autodiff::ops::{Backward, Ops, OpsKind};
-use burn_flex::{Flex, FlexTensor};
-
-use crate::bridge::{self, Placement};
-use crate::flex_buf::{column_sums, contiguous, matmul, pad_time, tensor, values, view};
 
 /// `y = conv1d(x, weight, bias)` with kernel 3 and "same" zero padding, channels last.
 /// `x [B, F, Cin]`, `weight [Cout, Cin, 3]`, `bias [Cout]` → `[B, F, Cout]` (contiguous).
@@ -31,19 +23,16 @@ use crate::flex_buf::{column_sums, contiguous, matmul, pad_time, tensor, values,
 pub fn conv_k3(x: Tensor<3>, weight: Tensor<3>, bias: Tensor<1>) -> Tensor<3> {
     let [_, _, cin] = x.dims();
     let [_, w_cin, k] = weight.dims();
-    assert!(w_cin == cin && k == 3, "conv_k3: weight {:?} for {cin} input channels", weight.dims());
-    let inputs = [bridge::peek(&x), bridge::peek(&weight), bridge::peek(&bias)];
-    match bridge::placement(&inputs) {
-        Placement::Flex => {
-            let [x, w, b] = inputs.map(bridge::into_flex);
-            bridge::from_flex(forward(x, w, b).y)
-        }
-        Placement::FlexAutodiff => {
-            let [x, w, b] = inputs.map(bridge::into_ad);
-            bridge::from_ad(autodiff(x, w, b))
-        }
-        Placement::Other => conv_k3_reference(x, weight, bias),
+    assert!(
+        w_cin == cin && k == 3,
+        "conv_k3: weight {:?} for {cin} input channels",
+        weight.dims()
+    );
+    #[cfg(feature = "flex")]
+    if let Some(y) = fast::conv_k3(&x, &weight, &bias) {
+        return y;
     }
+    conv_k3_reference(x, weight, bias)
 }
 
 /// The same convolution with Burn's generic `conv1d` (channels first inside); the fallback for
@@ -53,172 +42,222 @@ pub fn conv_k3_reference(x: Tensor<3>, weight: Tensor<3>, bias: Tensor<1>) -> Te
     conv1d(x.swap_dims(1, 2), weight, Some(bias), options).swap_dims(1, 2)
 }
 
-/// Sizes of one convolution.
-#[derive(Clone, Copy, Debug)]
-struct Dims {
-    b: usize,
-    f: usize,
-    cin: usize,
-    cout: usize,
-}
+/// The Flex fast path: forward kernel, backward kernel and the autodiff op tying them.
+#[cfg(feature = "flex")]
+mod fast {
+    use super::*;
+    use burn_autodiff::checkpoint::base::Checkpointer;
+    use burn_autodiff::checkpoint::strategy::NoCheckpointing;
+    use burn_autodiff::grads::Gradients;
+    use burn_autodiff::ops::{Backward, Ops, OpsKind};
+    use burn_flex::{Flex, FlexTensor};
 
-/// What the backward pass needs.
-#[derive(Clone, Debug)]
-struct Saved {
-    dims: Dims,
-    /// The zero-padded input `[B, F+2, Cin]`.
-    xp: FlexTensor,
-    /// The weight as a GEMM operand `[3·Cin, Cout]`, row `k·Cin + i`.
-    wcat: FlexTensor,
-}
+    use crate::bridge::{self, Placement};
+    use crate::flex_buf::{column_sums, contiguous, matmul, pad_time, tensor, values, view};
 
-struct Forward {
-    y: FlexTensor,
-    saved: Saved,
-}
-
-fn forward(x: FlexTensor, w: FlexTensor, bias: FlexTensor) -> Forward {
-    let x = contiguous(x);
-    let w = contiguous(w);
-    let bias = contiguous(bias);
-    let [b, f, cin] = dims3(&x);
-    let cout = w.layout().shape()[0];
-    let dims = Dims { b, f, cin, cout };
-    let xp = tensor(pad_time(values(&x), b, f, cin), &[b, f + 2, cin]);
-    let wcat = tensor(weight_as_gemm(values(&w), cin, cout), &[3 * cin, cout]);
-    // The im2col matrix of sequence b: row t = padded rows t, t+1, t+2.
-    let cols = view(&xp, &[b, f, 3 * cin], &[((f + 2) * cin) as isize, cin as isize, 1], 0);
-    let mut y = matmul(cols, wcat.clone());
-    add_bias(y.storage_mut::<f32>(), values(&bias));
-    Forward {
-        y,
-        saved: Saved { dims, xp, wcat },
+    /// The fast path, or None if the tensors are not all on Flex.
+    pub(super) fn conv_k3(
+        x: &Tensor<3>,
+        weight: &Tensor<3>,
+        bias: &Tensor<1>,
+    ) -> Option<Tensor<3>> {
+        let inputs = [bridge::peek(x), bridge::peek(weight), bridge::peek(bias)];
+        match bridge::placement(&inputs) {
+            Placement::Flex => {
+                let [x, w, b] = inputs.map(bridge::into_flex);
+                Some(bridge::from_flex(forward(x, w, b).y))
+            }
+            Placement::FlexAutodiff => {
+                let [x, w, b] = inputs.map(bridge::into_ad);
+                Some(bridge::from_ad(autodiff(x, w, b)))
+            }
+            Placement::Other => None,
+        }
     }
-}
 
-/// `[Cout, Cin, 3]` → `[3·Cin, Cout]` with row `k·Cin + i`.
-fn weight_as_gemm(w: &[f32], cin: usize, cout: usize) -> Vec<f32> {
-    let mut out = vec![0.0f32; 3 * cin * cout];
-    for o in 0..cout {
-        for i in 0..cin {
-            for k in 0..3 {
-                out[(k * cin + i) * cout + o] = w[(o * cin + i) * 3 + k];
+    /// Sizes of one convolution.
+    #[derive(Clone, Copy, Debug)]
+    struct Dims {
+        b: usize,
+        f: usize,
+        cin: usize,
+        cout: usize,
+    }
+
+    /// What the backward pass needs.
+    #[derive(Clone, Debug)]
+    struct Saved {
+        dims: Dims,
+        /// The zero-padded input `[B, F+2, Cin]`.
+        xp: FlexTensor,
+        /// The weight as a GEMM operand `[3·Cin, Cout]`, row `k·Cin + i`.
+        wcat: FlexTensor,
+    }
+
+    struct Forward {
+        y: FlexTensor,
+        saved: Saved,
+    }
+
+    fn forward(x: FlexTensor, w: FlexTensor, bias: FlexTensor) -> Forward {
+        let x = contiguous(x);
+        let w = contiguous(w);
+        let bias = contiguous(bias);
+        let [b, f, cin] = dims3(&x);
+        let cout = w.layout().shape()[0];
+        let dims = Dims { b, f, cin, cout };
+        let xp = tensor(pad_time(values(&x), b, f, cin), &[b, f + 2, cin]);
+        let wcat = tensor(weight_as_gemm(values(&w), cin, cout), &[3 * cin, cout]);
+        // The im2col matrix of sequence b: row t = padded rows t, t+1, t+2.
+        let cols = view(
+            &xp,
+            &[b, f, 3 * cin],
+            &[((f + 2) * cin) as isize, cin as isize, 1],
+            0,
+        );
+        let mut y = matmul(cols, wcat.clone());
+        add_bias(y.storage_mut::<f32>(), values(&bias));
+        Forward {
+            y,
+            saved: Saved { dims, xp, wcat },
+        }
+    }
+
+    /// `[Cout, Cin, 3]` → `[3·Cin, Cout]` with row `k·Cin + i`.
+    fn weight_as_gemm(w: &[f32], cin: usize, cout: usize) -> Vec<f32> {
+        let mut out = vec![0.0f32; 3 * cin * cout];
+        for o in 0..cout {
+            for i in 0..cin {
+                for k in 0..3 {
+                    out[(k * cin + i) * cout + o] = w[(o * cin + i) * 3 + k];
+                }
+            }
+        }
+        out
+    }
+
+    /// The backward GEMM operand for ∂x: `[3·Cout, Cin]` with row `k'·Cout + o` = `w[o, :, 2 − k']`.
+    fn weight_flipped_t(wcat: &[f32], cin: usize, cout: usize) -> Vec<f32> {
+        let mut out = vec![0.0f32; 3 * cout * cin];
+        for k in 0..3 {
+            for i in 0..cin {
+                let src = &wcat[(k * cin + i) * cout..(k * cin + i + 1) * cout];
+                for (o, &v) in src.iter().enumerate() {
+                    out[((2 - k) * cout + o) * cin + i] = v;
+                }
+            }
+        }
+        out
+    }
+
+    /// `[3·Cin, Cout]` gradient → `[Cout, Cin, 3]`.
+    fn gemm_grad_as_weight(g: &[f32], cin: usize, cout: usize) -> Vec<f32> {
+        let mut out = vec![0.0f32; cout * cin * 3];
+        for k in 0..3 {
+            for i in 0..cin {
+                let src = &g[(k * cin + i) * cout..(k * cin + i + 1) * cout];
+                for (o, &v) in src.iter().enumerate() {
+                    out[(o * cin + i) * 3 + k] = v;
+                }
+            }
+        }
+        out
+    }
+
+    fn add_bias(y: &mut [f32], bias: &[f32]) {
+        use rayon::prelude::*;
+        let c = bias.len();
+        y.par_chunks_mut(c * 64).for_each(|rows| {
+            for row in rows.chunks_exact_mut(c) {
+                for (v, &b) in row.iter_mut().zip(bias) {
+                    *v += b;
+                }
+            }
+        });
+    }
+
+    fn dims3(t: &FlexTensor) -> [usize; 3] {
+        let s = t.layout().shape();
+        [s[0], s[1], s[2]]
+    }
+
+    /// Gradients of the three inputs (None where not wanted).
+    struct Grads {
+        x: Option<FlexTensor>,
+        w: Option<FlexTensor>,
+        bias: Option<FlexTensor>,
+    }
+
+    fn backward(saved: &Saved, gy: FlexTensor, want: [bool; 3]) -> Grads {
+        let Dims { b, f, cin, cout } = saved.dims;
+        let gy = contiguous(gy);
+        let gyp = tensor(pad_time(values(&gy), b, f, cout), &[b, f + 2, cout]);
+        let x = want[0].then(|| {
+            let wflip = tensor(
+                weight_flipped_t(values(&saved.wcat), cin, cout),
+                &[3 * cout, cin],
+            );
+            let cols = view(
+                &gyp,
+                &[b, f, 3 * cout],
+                &[((f + 2) * cout) as isize, cout as isize, 1],
+                0,
+            );
+            matmul(cols, wflip)
+        });
+        let w = want[1].then(|| {
+            // All padded rows as one im2col matrix; row r pairs with output row r of the flat
+            // sequence, i.e. padded gradient row r + 1 (zero for the rows straddling sequences).
+            let rows = b * (f + 2) - 2;
+            let cols_t = view(&saved.xp, &[3 * cin, rows], &[1, cin as isize], 0);
+            let g = view(&gyp, &[rows, cout], &[cout as isize, 1], cout);
+            let gcat = matmul(cols_t, g);
+            tensor(
+                gemm_grad_as_weight(values(&contiguous(gcat)), cin, cout),
+                &[cout, cin, 3],
+            )
+        });
+        let bias = want[2].then(|| tensor(column_sums(values(&gy), cout), &[cout]));
+        Grads { x, w, bias }
+    }
+
+    #[derive(Debug)]
+    struct ConvK3Backward;
+
+    impl Backward<Flex, 3> for ConvK3Backward {
+        type State = Saved;
+
+        fn backward(self, ops: Ops<Self::State, 3>, grads: &mut Gradients, _: &mut Checkpointer) {
+            let [px, pw, pb] = ops.parents;
+            let gy = grads.consume::<Flex>(&ops.node);
+            let g = backward(&ops.state, gy, [px.is_some(), pw.is_some(), pb.is_some()]);
+            for (parent, grad) in [(px, g.x), (pw, g.w), (pb, g.bias)] {
+                if let (Some(node), Some(grad)) = (parent, grad) {
+                    grads.register::<Flex>(node.id, grad);
+                }
             }
         }
     }
-    out
-}
 
-/// The backward GEMM operand for ∂x: `[3·Cout, Cin]` with row `k'·Cout + o` = `w[o, :, 2 − k']`.
-fn weight_flipped_t(wcat: &[f32], cin: usize, cout: usize) -> Vec<f32> {
-    let mut out = vec![0.0f32; 3 * cout * cin];
-    for k in 0..3 {
-        for i in 0..cin {
-            let src = &wcat[(k * cin + i) * cout..(k * cin + i + 1) * cout];
-            for (o, &v) in src.iter().enumerate() {
-                out[((2 - k) * cout + o) * cin + i] = v;
+    fn autodiff(x: bridge::AdTensor, w: bridge::AdTensor, b: bridge::AdTensor) -> bridge::AdTensor {
+        let (x, gx) = x.into_parts();
+        let (w, gw) = w.into_parts();
+        let (b, gb) = b.into_parts();
+        match ConvK3Backward
+            .prepare::<NoCheckpointing>([gx, gw, gb])
+            .compute_bound()
+            .stateful()
+        {
+            OpsKind::Tracked(prep) => {
+                let out = forward(x, w, b);
+                prep.finish(out.saved, out.y)
             }
-        }
-    }
-    out
-}
-
-/// `[3·Cin, Cout]` gradient → `[Cout, Cin, 3]`.
-fn gemm_grad_as_weight(g: &[f32], cin: usize, cout: usize) -> Vec<f32> {
-    let mut out = vec![0.0f32; cout * cin * 3];
-    for k in 0..3 {
-        for i in 0..cin {
-            let src = &g[(k * cin + i) * cout..(k * cin + i + 1) * cout];
-            for (o, &v) in src.iter().enumerate() {
-                out[(o * cin + i) * 3 + k] = v;
-            }
-        }
-    }
-    out
-}
-
-fn add_bias(y: &mut [f32], bias: &[f32]) {
-    use rayon::prelude::*;
-    let c = bias.len();
-    y.par_chunks_mut(c * 64).for_each(|rows| {
-        for row in rows.chunks_exact_mut(c) {
-            for (v, &b) in row.iter_mut().zip(bias) {
-                *v += b;
-            }
-        }
-    });
-}
-
-fn dims3(t: &FlexTensor) -> [usize; 3] {
-    let s = t.layout().shape();
-    [s[0], s[1], s[2]]
-}
-
-/// Gradients of the three inputs (None where not wanted).
-struct Grads {
-    x: Option<FlexTensor>,
-    w: Option<FlexTensor>,
-    bias: Option<FlexTensor>,
-}
-
-fn backward(saved: &Saved, gy: FlexTensor, want: [bool; 3]) -> Grads {
-    let Dims { b, f, cin, cout } = saved.dims;
-    let gy = contiguous(gy);
-    let gyp = tensor(pad_time(values(&gy), b, f, cout), &[b, f + 2, cout]);
-    let x = want[0].then(|| {
-        let wflip = tensor(weight_flipped_t(values(&saved.wcat), cin, cout), &[3 * cout, cin]);
-        let cols = view(&gyp, &[b, f, 3 * cout], &[((f + 2) * cout) as isize, cout as isize, 1], 0);
-        matmul(cols, wflip)
-    });
-    let w = want[1].then(|| {
-        // All padded rows as one im2col matrix; row r pairs with output row r of the flat
-        // sequence, i.e. padded gradient row r + 1 (zero for the rows straddling sequences).
-        let rows = b * (f + 2) - 2;
-        let cols_t = view(&saved.xp, &[3 * cin, rows], &[1, cin as isize], 0);
-        let g = view(&gyp, &[rows, cout], &[cout as isize, 1], cout);
-        let gcat = matmul(cols_t, g);
-        tensor(gemm_grad_as_weight(values(&contiguous(gcat)), cin, cout), &[cout, cin, 3])
-    });
-    let bias = want[2].then(|| tensor(column_sums(values(&gy), cout), &[cout]));
-    Grads { x, w, bias }
-}
-
-#[derive(Debug)]
-struct ConvK3Backward;
-
-impl Backward<Flex, 3> for ConvK3Backward {
-    type State = Saved;
-
-    fn backward(self, ops: Ops<Self::State, 3>, grads: &mut Gradients, _: &mut Checkpointer) {
-        let [px, pw, pb] = ops.parents;
-        let gy = grads.consume::<Flex>(&ops.node);
-        let g = backward(&ops.state, gy, [px.is_some(), pw.is_some(), pb.is_some()]);
-        for (parent, grad) in [(px, g.x), (pw, g.w), (pb, g.bias)] {
-            if let (Some(node), Some(grad)) = (parent, grad) {
-                grads.register::<Flex>(node.id, grad);
-            }
+            OpsKind::UnTracked(prep) => prep.finish(forward(x, w, b).y),
         }
     }
 }
 
-fn autodiff(x: bridge::AdTensor, w: bridge::AdTensor, b: bridge::AdTensor) -> bridge::AdTensor {
-    let (x, gx) = x.into_parts();
-    let (w, gw) = w.into_parts();
-    let (b, gb) = b.into_parts();
-    match ConvK3Backward
-        .prepare::<NoCheckpointing>([gx, gw, gb])
-        .compute_bound()
-        .stateful()
-    {
-        OpsKind::Tracked(prep) => {
-            let out = forward(x, w, b);
-            prep.finish(out.saved, out.y)
-        }
-        OpsKind::UnTracked(prep) => prep.finish(forward(x, w, b).y),
-    }
-}
-
-#[cfg(test)]
+#[cfg(all(test, feature = "flex"))]
 mod tests {
     use super::*;
     use crate::test_util::{assert_close, grad_of, random};
@@ -252,7 +291,12 @@ mod tests {
                 .backward();
             assert_close("conv_k3 dx", grad_of(&x, &grads), grad_of(&x, &want), 1e-5);
             assert_close("conv_k3 dw", grad_of(&w, &grads), grad_of(&w, &want), 1e-5);
-            assert_close("conv_k3 db", grad_of(&bias, &grads), grad_of(&bias, &want), 1e-5);
+            assert_close(
+                "conv_k3 db",
+                grad_of(&bias, &grads),
+                grad_of(&bias, &want),
+                1e-5,
+            );
         }
     }
 

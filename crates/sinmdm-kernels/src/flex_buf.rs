@@ -32,7 +32,12 @@ pub(crate) fn tensor(data: Vec<f32>, shape: &[usize]) -> FlexTensor {
 /// A view of `base`'s storage with an explicit shape, strides (elements) and offset. Rows may
 /// overlap (that is the point: a padded sequence viewed as its im2col matrix). The caller
 /// guarantees every addressed element lies inside the storage.
-pub(crate) fn view(base: &FlexTensor, shape: &[usize], strides: &[isize], offset: usize) -> FlexTensor {
+pub(crate) fn view(
+    base: &FlexTensor,
+    shape: &[usize],
+    strides: &[isize],
+    offset: usize,
+) -> FlexTensor {
     base.clone().with_layout(Layout::new(
         Shape::from(shape.to_vec()),
         strides.to_vec(),

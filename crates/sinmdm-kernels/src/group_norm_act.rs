@@ -13,16 +13,6 @@
 
 use burn::prelude::*;
 use burn::tensor::activation;
-use burn_autodiff::checkpoint::base::Checkpointer;
-use burn_autodiff::checkpoint::strategy::NoCheckpointing;
-use burn_autodiff::grads::Gradients;
-use burn_autodiff::ops::{Backward, Ops, OpsKind};
-use burn_flex::{Flex, FlexTensor};
-use rayon::prelude::*;
-
-use crate::bridge::{self, Placement};
-use crate::fast_math::{silu, silu_grad};
-use crate::flex_buf::{contiguous, tensor, values};
 
 /// The activation applied after the affine.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -62,18 +52,11 @@ pub fn group_norm_act(
     );
     assert_eq!(scale.dims(), [b, c], "group_norm_act: scale shape");
     assert_eq!(shift.dims(), [b, c], "group_norm_act: shift shape");
-    let inputs = [bridge::peek(&x), bridge::peek(&scale), bridge::peek(&shift)];
-    match bridge::placement(&inputs) {
-        Placement::Flex => {
-            let [x, s, t] = inputs.map(bridge::into_flex);
-            bridge::from_flex(forward(x, s, t, spec).0)
-        }
-        Placement::FlexAutodiff => {
-            let [x, s, t] = inputs.map(bridge::into_ad);
-            bridge::from_ad(autodiff(x, s, t, spec))
-        }
-        Placement::Other => group_norm_act_reference(x, scale, shift, spec),
+    #[cfg(feature = "flex")]
+    if let Some(y) = fast::group_norm_act(&x, &scale, &shift, spec) {
+        return y;
     }
+    group_norm_act_reference(x, scale, shift, spec)
 }
 
 /// The same operation in generic Burn ops (fallback and test oracle).
@@ -97,222 +80,299 @@ pub fn group_norm_act_reference(
     }
 }
 
-/// Sizes of one call.
-#[derive(Clone, Copy, Debug)]
-struct Dims {
-    b: usize,
-    f: usize,
-    c: usize,
-}
+/// The Flex fast path: forward kernel, backward kernel and the autodiff op tying them.
+#[cfg(feature = "flex")]
+mod fast {
+    use super::*;
+    use burn_autodiff::checkpoint::base::Checkpointer;
+    use burn_autodiff::checkpoint::strategy::NoCheckpointing;
+    use burn_autodiff::grads::Gradients;
+    use burn_autodiff::ops::{Backward, Ops, OpsKind};
+    use burn_flex::{Flex, FlexTensor};
+    use rayon::prelude::*;
 
-/// What the backward pass needs.
-#[derive(Clone, Debug)]
-struct Saved {
-    dims: Dims,
-    spec: GroupNormSpec,
-    x: FlexTensor,
-    scale: FlexTensor,
-    shift: FlexTensor,
-    /// Per (b, g) mean and 1/σ, `[B·G]`.
-    mean: Vec<f32>,
-    rstd: Vec<f32>,
-}
+    use crate::bridge::{self, Placement};
+    use crate::fast_math::{silu, silu_grad};
+    use crate::flex_buf::{contiguous, tensor, values};
 
-/// Per-group mean and 1/√(var + eps) of one sequence `xb [F, C]`.
-fn sequence_stats(xb: &[f32], c: usize, groups: usize, eps: f64) -> (Vec<f32>, Vec<f32>) {
-    let cg = c / groups;
-    let count = (xb.len() / c * cg) as f64;
-    let mut s1 = vec![0f64; c];
-    for row in xb.chunks_exact(c) {
-        for (a, &v) in s1.iter_mut().zip(row) {
-            *a += f64::from(v);
+    /// The fast path, or None if the tensors are not all on Flex.
+    pub(super) fn group_norm_act(
+        x: &Tensor<3>,
+        scale: &Tensor<2>,
+        shift: &Tensor<2>,
+        spec: GroupNormSpec,
+    ) -> Option<Tensor<3>> {
+        let inputs = [bridge::peek(x), bridge::peek(scale), bridge::peek(shift)];
+        match bridge::placement(&inputs) {
+            Placement::Flex => {
+                let [x, s, t] = inputs.map(bridge::into_flex);
+                Some(bridge::from_flex(forward(x, s, t, spec).0))
+            }
+            Placement::FlexAutodiff => {
+                let [x, s, t] = inputs.map(bridge::into_ad);
+                Some(bridge::from_ad(autodiff(x, s, t, spec)))
+            }
+            Placement::Other => None,
         }
     }
-    let mean: Vec<f64> = s1.chunks_exact(cg).map(|s| s.iter().sum::<f64>() / count).collect();
-    let mean_c: Vec<f32> = (0..c).map(|ch| mean[ch / cg] as f32).collect();
-    let mut s2 = vec![0f64; c];
-    for row in xb.chunks_exact(c) {
-        for ((a, &v), &m) in s2.iter_mut().zip(row).zip(&mean_c) {
-            let d = f64::from(v - m);
-            *a += d * d;
-        }
+
+    /// Sizes of one call.
+    #[derive(Clone, Copy, Debug)]
+    struct Dims {
+        b: usize,
+        f: usize,
+        c: usize,
     }
-    let rstd = s2
-        .chunks_exact(cg)
-        .map(|s| (1.0 / (s.iter().sum::<f64>() / count + eps).sqrt()) as f32)
-        .collect();
-    (mean.into_iter().map(|m| m as f32).collect(), rstd)
-}
 
-/// Per-channel `(mean, rstd)` of sequence `bi` from the per-group statistics.
-fn per_channel(saved_mean: &[f32], saved_rstd: &[f32], bi: usize, c: usize, g: usize) -> (Vec<f32>, Vec<f32>) {
-    let cg = c / g;
-    let m = (0..c).map(|ch| saved_mean[bi * g + ch / cg]).collect();
-    let r = (0..c).map(|ch| saved_rstd[bi * g + ch / cg]).collect();
-    (m, r)
-}
+    /// What the backward pass needs.
+    #[derive(Clone, Debug)]
+    struct Saved {
+        dims: Dims,
+        spec: GroupNormSpec,
+        x: FlexTensor,
+        scale: FlexTensor,
+        shift: FlexTensor,
+        /// Per (b, g) mean and 1/σ, `[B·G]`.
+        mean: Vec<f32>,
+        rstd: Vec<f32>,
+    }
 
-fn forward(x: FlexTensor, scale: FlexTensor, shift: FlexTensor, spec: GroupNormSpec) -> (FlexTensor, Saved) {
-    let x = contiguous(x);
-    let scale = contiguous(scale);
-    let shift = contiguous(shift);
-    let s = x.layout().shape();
-    let dims = Dims { b: s[0], f: s[1], c: s[2] };
-    let Dims { b, f, c } = dims;
-    let g = spec.groups;
-    let xv = values(&x);
-    let (sv, tv) = (values(&scale), values(&shift));
-    let stats: Vec<(Vec<f32>, Vec<f32>)> = xv
-        .par_chunks(f * c)
-        .map(|xb| sequence_stats(xb, c, g, spec.eps))
-        .collect();
-    let mean: Vec<f32> = stats.iter().flat_map(|(m, _)| m.iter().copied()).collect();
-    let rstd: Vec<f32> = stats.iter().flat_map(|(_, r)| r.iter().copied()).collect();
-    let mut y = vec![0f32; b * f * c];
-    y.par_chunks_mut(f * c)
-        .zip(xv.par_chunks(f * c))
-        .enumerate()
-        .for_each(|(bi, (yb, xb))| {
-            let (m, r) = per_channel(&mean, &rstd, bi, c, g);
-            // z = x·a + d with a = rstd·scale, d = shift − mean·a.
-            let a: Vec<f32> = (0..c).map(|ch| r[ch] * sv[bi * c + ch]).collect();
-            let d: Vec<f32> = (0..c).map(|ch| tv[bi * c + ch] - m[ch] * a[ch]).collect();
-            for (yr, xr) in yb.chunks_exact_mut(c).zip(xb.chunks_exact(c)) {
-                match spec.activation {
-                    Activation::Identity => {
-                        for (((o, &v), &a), &d) in yr.iter_mut().zip(xr).zip(&a).zip(&d) {
-                            *o = v * a + d;
+    /// Per-group mean and 1/√(var + eps) of one sequence `xb [F, C]`.
+    fn sequence_stats(xb: &[f32], c: usize, groups: usize, eps: f64) -> (Vec<f32>, Vec<f32>) {
+        let cg = c / groups;
+        let count = (xb.len() / c * cg) as f64;
+        let mut s1 = vec![0f64; c];
+        for row in xb.chunks_exact(c) {
+            for (a, &v) in s1.iter_mut().zip(row) {
+                *a += f64::from(v);
+            }
+        }
+        let mean: Vec<f64> = s1
+            .chunks_exact(cg)
+            .map(|s| s.iter().sum::<f64>() / count)
+            .collect();
+        let mean_c: Vec<f32> = (0..c).map(|ch| mean[ch / cg] as f32).collect();
+        let mut s2 = vec![0f64; c];
+        for row in xb.chunks_exact(c) {
+            for ((a, &v), &m) in s2.iter_mut().zip(row).zip(&mean_c) {
+                let d = f64::from(v - m);
+                *a += d * d;
+            }
+        }
+        let rstd = s2
+            .chunks_exact(cg)
+            .map(|s| (1.0 / (s.iter().sum::<f64>() / count + eps).sqrt()) as f32)
+            .collect();
+        (mean.into_iter().map(|m| m as f32).collect(), rstd)
+    }
+
+    /// Per-channel `(mean, rstd)` of sequence `bi` from the per-group statistics.
+    fn per_channel(
+        saved_mean: &[f32],
+        saved_rstd: &[f32],
+        bi: usize,
+        c: usize,
+        g: usize,
+    ) -> (Vec<f32>, Vec<f32>) {
+        let cg = c / g;
+        let m = (0..c).map(|ch| saved_mean[bi * g + ch / cg]).collect();
+        let r = (0..c).map(|ch| saved_rstd[bi * g + ch / cg]).collect();
+        (m, r)
+    }
+
+    fn forward(
+        x: FlexTensor,
+        scale: FlexTensor,
+        shift: FlexTensor,
+        spec: GroupNormSpec,
+    ) -> (FlexTensor, Saved) {
+        let x = contiguous(x);
+        let scale = contiguous(scale);
+        let shift = contiguous(shift);
+        let s = x.layout().shape();
+        let dims = Dims {
+            b: s[0],
+            f: s[1],
+            c: s[2],
+        };
+        let Dims { b, f, c } = dims;
+        let g = spec.groups;
+        let xv = values(&x);
+        let (sv, tv) = (values(&scale), values(&shift));
+        let stats: Vec<(Vec<f32>, Vec<f32>)> = xv
+            .par_chunks(f * c)
+            .map(|xb| sequence_stats(xb, c, g, spec.eps))
+            .collect();
+        let mean: Vec<f32> = stats.iter().flat_map(|(m, _)| m.iter().copied()).collect();
+        let rstd: Vec<f32> = stats.iter().flat_map(|(_, r)| r.iter().copied()).collect();
+        let mut y = vec![0f32; b * f * c];
+        y.par_chunks_mut(f * c)
+            .zip(xv.par_chunks(f * c))
+            .enumerate()
+            .for_each(|(bi, (yb, xb))| {
+                let (m, r) = per_channel(&mean, &rstd, bi, c, g);
+                // z = x·a + d with a = rstd·scale, d = shift − mean·a.
+                let a: Vec<f32> = (0..c).map(|ch| r[ch] * sv[bi * c + ch]).collect();
+                let d: Vec<f32> = (0..c).map(|ch| tv[bi * c + ch] - m[ch] * a[ch]).collect();
+                for (yr, xr) in yb.chunks_exact_mut(c).zip(xb.chunks_exact(c)) {
+                    match spec.activation {
+                        Activation::Identity => {
+                            for (((o, &v), &a), &d) in yr.iter_mut().zip(xr).zip(&a).zip(&d) {
+                                *o = v * a + d;
+                            }
+                        }
+                        Activation::Silu => {
+                            for (((o, &v), &a), &d) in yr.iter_mut().zip(xr).zip(&a).zip(&d) {
+                                *o = silu(v * a + d);
+                            }
                         }
                     }
-                    Activation::Silu => {
-                        for (((o, &v), &a), &d) in yr.iter_mut().zip(xr).zip(&a).zip(&d) {
-                            *o = silu(v * a + d);
-                        }
+                }
+            });
+        let saved = Saved {
+            dims,
+            spec,
+            x,
+            scale,
+            shift,
+            mean,
+            rstd,
+        };
+        (tensor(y, &[b, f, c]), saved)
+    }
+
+    /// Gradients of (x, scale, shift).
+    fn backward(saved: &Saved, gy: FlexTensor) -> (FlexTensor, FlexTensor, FlexTensor) {
+        let Dims { b, f, c } = saved.dims;
+        let g = saved.spec.groups;
+        let cg = c / g;
+        let count = (f * cg) as f64;
+        let gy = contiguous(gy);
+        let (gyv, xv) = (values(&gy), values(&saved.x));
+        let (sv, tv) = (values(&saved.scale), values(&saved.shift));
+        let act = saved.spec.activation;
+        let mut gx = vec![0f32; b * f * c];
+        let per_seq: Vec<(Vec<f32>, Vec<f32>)> = gx
+            .par_chunks_mut(f * c)
+            .zip(xv.par_chunks(f * c).zip(gyv.par_chunks(f * c)))
+            .enumerate()
+            .map(|(bi, (gxb, (xb, gyb)))| {
+                let (m, r) = per_channel(&saved.mean, &saved.rstd, bi, c, g);
+                let s = &sv[bi * c..(bi + 1) * c];
+                let a: Vec<f32> = (0..c).map(|ch| r[ch] * s[ch]).collect();
+                let d: Vec<f32> = (0..c).map(|ch| tv[bi * c + ch] - m[ch] * a[ch]).collect();
+                // Pass A: gz (stored in gx), Σ_t gz·n and Σ_t gz per channel.
+                let mut g_scale = vec![0f64; c];
+                let mut g_shift = vec![0f64; c];
+                for ((gr, xr), gyr) in gxb
+                    .chunks_exact_mut(c)
+                    .zip(xb.chunks_exact(c))
+                    .zip(gyb.chunks_exact(c))
+                {
+                    for ch in 0..c {
+                        let v = xr[ch];
+                        let gz = match act {
+                            Activation::Identity => gyr[ch],
+                            Activation::Silu => gyr[ch] * silu_grad(v * a[ch] + d[ch]),
+                        };
+                        let n = (v - m[ch]) * r[ch];
+                        gr[ch] = gz;
+                        g_scale[ch] += f64::from(gz * n);
+                        g_shift[ch] += f64::from(gz);
                     }
                 }
-            }
-        });
-    let saved = Saved { dims, spec, x, scale, shift, mean, rstd };
-    (tensor(y, &[b, f, c]), saved)
-}
+                // Group sums of gn = gz·scale and gn·n, as per-channel constants.
+                let mut k1 = vec![0f32; c];
+                let mut k2 = vec![0f32; c];
+                for gi in 0..g {
+                    let chans = gi * cg..(gi + 1) * cg;
+                    let s1: f64 = chans.clone().map(|ch| f64::from(s[ch]) * g_shift[ch]).sum();
+                    let s2: f64 = chans.clone().map(|ch| f64::from(s[ch]) * g_scale[ch]).sum();
+                    for ch in chans {
+                        k1[ch] = (s1 / count) as f32;
+                        k2[ch] = (s2 / count) as f32;
+                    }
+                }
+                // Pass B: gx = rstd·(gz·scale − mean(gn) − n·mean(gn·n)).
+                for (gr, xr) in gxb.chunks_exact_mut(c).zip(xb.chunks_exact(c)) {
+                    for ch in 0..c {
+                        let n = (xr[ch] - m[ch]) * r[ch];
+                        gr[ch] = r[ch] * (gr[ch] * s[ch] - k1[ch] - n * k2[ch]);
+                    }
+                }
+                (
+                    g_scale.into_iter().map(|v| v as f32).collect(),
+                    g_shift.into_iter().map(|v| v as f32).collect(),
+                )
+            })
+            .collect();
+        let g_scale: Vec<f32> = per_seq
+            .iter()
+            .flat_map(|(s, _)| s.iter().copied())
+            .collect();
+        let g_shift: Vec<f32> = per_seq
+            .iter()
+            .flat_map(|(_, t)| t.iter().copied())
+            .collect();
+        (
+            tensor(gx, &[b, f, c]),
+            tensor(g_scale, &[b, c]),
+            tensor(g_shift, &[b, c]),
+        )
+    }
 
-/// Gradients of (x, scale, shift).
-fn backward(saved: &Saved, gy: FlexTensor) -> (FlexTensor, FlexTensor, FlexTensor) {
-    let Dims { b, f, c } = saved.dims;
-    let g = saved.spec.groups;
-    let cg = c / g;
-    let count = (f * cg) as f64;
-    let gy = contiguous(gy);
-    let (gyv, xv) = (values(&gy), values(&saved.x));
-    let (sv, tv) = (values(&saved.scale), values(&saved.shift));
-    let act = saved.spec.activation;
-    let mut gx = vec![0f32; b * f * c];
-    let per_seq: Vec<(Vec<f32>, Vec<f32>)> = gx
-        .par_chunks_mut(f * c)
-        .zip(xv.par_chunks(f * c).zip(gyv.par_chunks(f * c)))
-        .enumerate()
-        .map(|(bi, (gxb, (xb, gyb)))| {
-            let (m, r) = per_channel(&saved.mean, &saved.rstd, bi, c, g);
-            let s = &sv[bi * c..(bi + 1) * c];
-            let a: Vec<f32> = (0..c).map(|ch| r[ch] * s[ch]).collect();
-            let d: Vec<f32> = (0..c).map(|ch| tv[bi * c + ch] - m[ch] * a[ch]).collect();
-            // Pass A: gz (stored in gx), Σ_t gz·n and Σ_t gz per channel.
-            let mut g_scale = vec![0f64; c];
-            let mut g_shift = vec![0f64; c];
-            for ((gr, xr), gyr) in gxb.chunks_exact_mut(c).zip(xb.chunks_exact(c)).zip(gyb.chunks_exact(c)) {
-                for ch in 0..c {
-                    let v = xr[ch];
-                    let gz = match act {
-                        Activation::Identity => gyr[ch],
-                        Activation::Silu => gyr[ch] * silu_grad(v * a[ch] + d[ch]),
-                    };
-                    let n = (v - m[ch]) * r[ch];
-                    gr[ch] = gz;
-                    g_scale[ch] += f64::from(gz * n);
-                    g_shift[ch] += f64::from(gz);
+    #[derive(Debug)]
+    struct GroupNormActBackward;
+
+    impl Backward<Flex, 3> for GroupNormActBackward {
+        type State = Saved;
+
+        fn backward(self, ops: Ops<Self::State, 3>, grads: &mut Gradients, _: &mut Checkpointer) {
+            let [px, ps, pt] = ops.parents;
+            let gy = grads.consume::<Flex>(&ops.node);
+            let (gx, gs, gt) = backward(&ops.state, gy);
+            for (parent, grad) in [(px, gx), (ps, gs), (pt, gt)] {
+                if let Some(node) = parent {
+                    grads.register::<Flex>(node.id, grad);
                 }
             }
-            // Group sums of gn = gz·scale and gn·n, as per-channel constants.
-            let mut k1 = vec![0f32; c];
-            let mut k2 = vec![0f32; c];
-            for gi in 0..g {
-                let chans = gi * cg..(gi + 1) * cg;
-                let s1: f64 = chans.clone().map(|ch| f64::from(s[ch]) * g_shift[ch]).sum();
-                let s2: f64 = chans.clone().map(|ch| f64::from(s[ch]) * g_scale[ch]).sum();
-                for ch in chans {
-                    k1[ch] = (s1 / count) as f32;
-                    k2[ch] = (s2 / count) as f32;
-                }
-            }
-            // Pass B: gx = rstd·(gz·scale − mean(gn) − n·mean(gn·n)).
-            for (gr, xr) in gxb.chunks_exact_mut(c).zip(xb.chunks_exact(c)) {
-                for ch in 0..c {
-                    let n = (xr[ch] - m[ch]) * r[ch];
-                    gr[ch] = r[ch] * (gr[ch] * s[ch] - k1[ch] - n * k2[ch]);
-                }
-            }
-            (
-                g_scale.into_iter().map(|v| v as f32).collect(),
-                g_shift.into_iter().map(|v| v as f32).collect(),
-            )
-        })
-        .collect();
-    let g_scale: Vec<f32> = per_seq.iter().flat_map(|(s, _)| s.iter().copied()).collect();
-    let g_shift: Vec<f32> = per_seq.iter().flat_map(|(_, t)| t.iter().copied()).collect();
-    (
-        tensor(gx, &[b, f, c]),
-        tensor(g_scale, &[b, c]),
-        tensor(g_shift, &[b, c]),
-    )
-}
+        }
+    }
 
-#[derive(Debug)]
-struct GroupNormActBackward;
-
-impl Backward<Flex, 3> for GroupNormActBackward {
-    type State = Saved;
-
-    fn backward(self, ops: Ops<Self::State, 3>, grads: &mut Gradients, _: &mut Checkpointer) {
-        let [px, ps, pt] = ops.parents;
-        let gy = grads.consume::<Flex>(&ops.node);
-        let (gx, gs, gt) = backward(&ops.state, gy);
-        for (parent, grad) in [(px, gx), (ps, gs), (pt, gt)] {
-            if let Some(node) = parent {
-                grads.register::<Flex>(node.id, grad);
+    fn autodiff(
+        x: bridge::AdTensor,
+        scale: bridge::AdTensor,
+        shift: bridge::AdTensor,
+        spec: GroupNormSpec,
+    ) -> bridge::AdTensor {
+        let (x, gx) = x.into_parts();
+        let (s, gs) = scale.into_parts();
+        let (t, gt) = shift.into_parts();
+        match GroupNormActBackward
+            .prepare::<NoCheckpointing>([gx, gs, gt])
+            .compute_bound()
+            .stateful()
+        {
+            OpsKind::Tracked(prep) => {
+                let (y, saved) = forward(x, s, t, spec);
+                prep.finish(saved, y)
             }
+            OpsKind::UnTracked(prep) => prep.finish(forward(x, s, t, spec).0),
         }
     }
 }
 
-fn autodiff(
-    x: bridge::AdTensor,
-    scale: bridge::AdTensor,
-    shift: bridge::AdTensor,
-    spec: GroupNormSpec,
-) -> bridge::AdTensor {
-    let (x, gx) = x.into_parts();
-    let (s, gs) = scale.into_parts();
-    let (t, gt) = shift.into_parts();
-    match GroupNormActBackward
-        .prepare::<NoCheckpointing>([gx, gs, gt])
-        .compute_bound()
-        .stateful()
-    {
-        OpsKind::Tracked(prep) => {
-            let (y, saved) = forward(x, s, t, spec);
-            prep.finish(saved, y)
-        }
-        OpsKind::UnTracked(prep) => prep.finish(forward(x, s, t, spec).0),
-    }
-}
-
-#[cfg(test)]
+#[cfg(all(test, feature = "flex"))]
 mod tests {
     use super::*;
     use crate::test_util::{assert_close, grad_of, random};
 
     fn spec(groups: usize, activation: Activation) -> GroupNormSpec {
-        GroupNormSpec { groups, eps: 1e-5, activation }
+        GroupNormSpec {
+            groups,
+            eps: 1e-5,
+            activation,
+        }
     }
 
     #[test]
@@ -341,19 +401,37 @@ mod tests {
             (3, 6, 32, 8, Activation::Identity),
             (2, 3, 16, 16, Activation::Silu),
         ] {
-            let x = (random([b, f, c], &dev) * 2.0 + 1.0).detach().require_grad();
+            let x = (random([b, f, c], &dev) * 2.0 + 1.0)
+                .detach()
+                .require_grad();
             let s = random([b, c], &dev).require_grad();
             let t = random([b, c], &dev).require_grad();
             let r = random([b, f, c], &dev);
             let got = (group_norm_act(x.clone(), s.clone(), t.clone(), spec(g, act)) * r.clone())
                 .sum()
                 .backward();
-            let want = (group_norm_act_reference(x.clone(), s.clone(), t.clone(), spec(g, act)) * r)
+            let want = (group_norm_act_reference(x.clone(), s.clone(), t.clone(), spec(g, act))
+                * r)
                 .sum()
                 .backward();
-            assert_close("group_norm_act dx", grad_of(&x, &got), grad_of(&x, &want), 2e-5);
-            assert_close("group_norm_act dscale", grad_of(&s, &got), grad_of(&s, &want), 2e-5);
-            assert_close("group_norm_act dshift", grad_of(&t, &got), grad_of(&t, &want), 2e-5);
+            assert_close(
+                "group_norm_act dx",
+                grad_of(&x, &got),
+                grad_of(&x, &want),
+                2e-5,
+            );
+            assert_close(
+                "group_norm_act dscale",
+                grad_of(&s, &got),
+                grad_of(&s, &want),
+                2e-5,
+            );
+            assert_close(
+                "group_norm_act dshift",
+                grad_of(&t, &got),
+                grad_of(&t, &want),
+                2e-5,
+            );
         }
     }
 }

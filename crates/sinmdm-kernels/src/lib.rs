@@ -12,7 +12,7 @@ mod bridge;
 mod fast_math;
 #[cfg(feature = "flex")]
 mod flex_buf;
-#[cfg(test)]
+#[cfg(all(test, feature = "flex"))]
 mod test_util;
 
 pub mod conv_k3;

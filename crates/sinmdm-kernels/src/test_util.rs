@@ -19,9 +19,19 @@ pub(crate) fn assert_close<const D: usize>(name: &str, a: Tensor<D>, b: Tensor<D
     assert_eq!(a.dims(), b.dims(), "{name}: shapes");
     let a = a.into_data().try_into_vec::<f32>().unwrap();
     let b = b.into_data().try_into_vec::<f32>().unwrap();
-    let err = a.iter().zip(&b).map(|(x, y)| (x - y).abs()).fold(0f32, f32::max);
+    let err = a
+        .iter()
+        .zip(&b)
+        .map(|(x, y)| (x - y).abs())
+        .fold(0f32, f32::max);
     let scale = b.iter().map(|v| v.abs()).fold(0f32, f32::max);
     println!("{name}: max abs err {err:.3e} (max |ref| {scale:.3e})");
-    assert!(scale > 0.0, "{name}: reference is all zero, the test proves nothing");
-    assert!(err <= tol * scale.max(1.0), "{name}: {err:e} > {tol:e} × {scale:e}");
+    assert!(
+        scale > 0.0,
+        "{name}: reference is all zero, the test proves nothing"
+    );
+    assert!(
+        err <= tol * scale.max(1.0),
+        "{name}: {err:e} > {tol:e} × {scale:e}"
+    );
 }

@@ -14,16 +14,6 @@
 
 use burn::prelude::*;
 use burn::tensor::ops::PadMode;
-use burn_autodiff::checkpoint::base::Checkpointer;
-use burn_autodiff::checkpoint::strategy::NoCheckpointing;
-use burn_autodiff::grads::Gradients;
-use burn_autodiff::ops::{Backward, Ops, OpsKind};
-use burn_flex::{Flex, FlexTensor};
-use rayon::prelude::*;
-
-use crate::bridge::{self, Placement};
-use crate::fast_math::exp;
-use crate::flex_buf::{contiguous, tensor, values};
 
 /// Window size.
 pub const WINDOW: usize = 3;
@@ -38,20 +28,16 @@ const OUTSIDE: f32 = -1.0e30;
 /// If the shapes do not fit (a caller bug).
 pub fn window_attention(vs: Tensor<3>, rpe: Tensor<2>, heads: usize) -> Tensor<3> {
     let [_, _, width] = vs.dims();
-    assert!(heads > 0 && width > heads && (width - heads).is_multiple_of(heads), "window_attention: width {width}, {heads} heads");
+    assert!(
+        heads > 0 && width > heads && (width - heads).is_multiple_of(heads),
+        "window_attention: width {width}, {heads} heads"
+    );
     assert_eq!(rpe.dims(), [heads, WINDOW], "window_attention: rpe shape");
-    let inputs = [bridge::peek(&vs), bridge::peek(&rpe)];
-    match bridge::placement(&inputs) {
-        Placement::Flex => {
-            let [vs, rpe] = inputs.map(bridge::into_flex);
-            bridge::from_flex(forward(vs, rpe, heads).0)
-        }
-        Placement::FlexAutodiff => {
-            let [vs, rpe] = inputs.map(bridge::into_ad);
-            bridge::from_ad(autodiff(vs, rpe, heads))
-        }
-        Placement::Other => window_attention_reference(vs, rpe, heads),
+    #[cfg(feature = "flex")]
+    if let Some(o) = fast::window_attention(&vs, &rpe, heads) {
+        return o;
     }
+    window_attention_reference(vs, rpe, heads)
 }
 
 /// The same operation in generic Burn ops (fallback and test oracle).
@@ -60,7 +46,9 @@ pub fn window_attention_reference(vs: Tensor<3>, rpe: Tensor<2>, heads: usize) -
     let (h, c) = (heads, width - heads);
     let d = c / h;
     let v = vs.clone().narrow(2, 0, c);
-    let sp = vs.narrow(2, c, h).pad([(1, 1), (0, 0)], PadMode::Constant(OUTSIDE));
+    let sp = vs
+        .narrow(2, c, h)
+        .pad([(1, 1), (0, 0)], PadMode::Constant(OUTSIDE));
     let shifted: [Tensor<3>; WINDOW] = std::array::from_fn(|k| sp.clone().narrow(1, k, f));
     // The centre frame is always in range, so the max is finite.
     let max = shifted[0]
@@ -87,177 +75,225 @@ pub fn window_attention_reference(vs: Tensor<3>, rpe: Tensor<2>, heads: usize) -
     o.expect("window has positions").reshape([b, f, c])
 }
 
-/// Sizes of one call.
-#[derive(Clone, Copy, Debug)]
-struct Dims {
-    b: usize,
-    f: usize,
-    c: usize,
-    h: usize,
-}
+/// The Flex fast path: forward kernel, backward kernel and the autodiff op tying them.
+#[cfg(feature = "flex")]
+mod fast {
+    use super::*;
+    use burn_autodiff::checkpoint::base::Checkpointer;
+    use burn_autodiff::checkpoint::strategy::NoCheckpointing;
+    use burn_autodiff::grads::Gradients;
+    use burn_autodiff::ops::{Backward, Ops, OpsKind};
+    use burn_flex::{Flex, FlexTensor};
+    use rayon::prelude::*;
 
-impl Dims {
-    fn width(&self) -> usize {
-        self.c + self.h
-    }
-}
+    use crate::bridge::{self, Placement};
+    use crate::fast_math::exp;
+    use crate::flex_buf::{contiguous, tensor, values};
 
-/// What the backward pass needs.
-#[derive(Clone, Debug)]
-struct Saved {
-    dims: Dims,
-    vs: FlexTensor,
-    /// Window weights `[B, F, H, 3]` (0 where out of range).
-    w: Vec<f32>,
-}
-
-/// The source frame of window position k for output frame t, if in range.
-#[inline]
-fn source(t: usize, k: usize, f: usize) -> Option<usize> {
-    (t + k).checked_sub(1).filter(|&s| s < f)
-}
-
-fn forward(vs: FlexTensor, rpe: FlexTensor, heads: usize) -> (FlexTensor, Saved) {
-    let vs = contiguous(vs);
-    let rpe = contiguous(rpe);
-    let shape = vs.layout().shape();
-    let dims = Dims { b: shape[0], f: shape[1], c: shape[2] - heads, h: heads };
-    let Dims { b, f, c, h } = dims;
-    let width = dims.width();
-    let d = c / h;
-    let (vsv, rpev) = (values(&vs), values(&rpe));
-    let mut w = vec![0f32; b * f * h * WINDOW];
-    let mut o = vec![0f32; b * f * c];
-    o.par_chunks_mut(f * c)
-        .zip(w.par_chunks_mut(f * h * WINDOW))
-        .zip(vsv.par_chunks(f * width))
-        .for_each(|((ob, wb), vsb)| {
-            for t in 0..f {
-                for hi in 0..h {
-                    let mut logits = [f32::NEG_INFINITY; WINDOW];
-                    for (k, l) in logits.iter_mut().enumerate() {
-                        if let Some(src) = source(t, k, f) {
-                            *l = vsb[src * width + c + hi] + rpev[hi * WINDOW + k];
-                        }
-                    }
-                    let max = logits.iter().copied().fold(f32::NEG_INFINITY, f32::max);
-                    let mut e = [0f32; WINDOW];
-                    for k in 0..WINDOW {
-                        if source(t, k, f).is_some() {
-                            e[k] = exp(logits[k] - max);
-                        }
-                    }
-                    let den = e[0] + e[1] + e[2];
-                    let wt = &mut wb[(t * h + hi) * WINDOW..(t * h + hi + 1) * WINDOW];
-                    for k in 0..WINDOW {
-                        wt[k] = e[k] / den;
-                    }
-                }
-                let orow = &mut ob[t * c..(t + 1) * c];
-                for k in 0..WINDOW {
-                    let Some(src) = source(t, k, f) else { continue };
-                    let vrow = &vsb[src * width..src * width + c];
-                    for hi in 0..h {
-                        let wk = wb[(t * h + hi) * WINDOW + k];
-                        let range = hi * d..(hi + 1) * d;
-                        for (acc, &v) in orow[range.clone()].iter_mut().zip(&vrow[range]) {
-                            *acc += wk * v;
-                        }
-                    }
-                }
+    /// The fast path, or None if the tensors are not all on Flex.
+    pub(super) fn window_attention(
+        vs: &Tensor<3>,
+        rpe: &Tensor<2>,
+        heads: usize,
+    ) -> Option<Tensor<3>> {
+        let inputs = [bridge::peek(vs), bridge::peek(rpe)];
+        match bridge::placement(&inputs) {
+            Placement::Flex => {
+                let [vs, rpe] = inputs.map(bridge::into_flex);
+                Some(bridge::from_flex(forward(vs, rpe, heads).0))
             }
-        });
-    (tensor(o, &[b, f, c]), Saved { dims, vs, w })
-}
+            Placement::FlexAutodiff => {
+                let [vs, rpe] = inputs.map(bridge::into_ad);
+                Some(bridge::from_ad(autodiff(vs, rpe, heads)))
+            }
+            Placement::Other => None,
+        }
+    }
 
-/// Gradients of (vs, rpe).
-fn backward(saved: &Saved, go: FlexTensor) -> (FlexTensor, FlexTensor) {
-    let Dims { b, f, c, h } = saved.dims;
-    let width = saved.dims.width();
-    let d = c / h;
-    let go = contiguous(go);
-    let (gov, vsv) = (values(&go), values(&saved.vs));
-    let mut gvs = vec![0f32; b * f * width];
-    let partial: Vec<Vec<f64>> = gvs
-        .par_chunks_mut(f * width)
-        .zip(vsv.par_chunks(f * width))
-        .zip(gov.par_chunks(f * c).zip(saved.w.par_chunks(f * h * WINDOW)))
-        .map(|((gb, vsb), (gob, wb))| {
-            let mut grpe = vec![0f64; h * WINDOW];
-            for t in 0..f {
-                let gorow = &gob[t * c..(t + 1) * c];
-                for hi in 0..h {
-                    let range = hi * d..(hi + 1) * d;
-                    let wt = &wb[(t * h + hi) * WINDOW..(t * h + hi + 1) * WINDOW];
-                    let mut dw = [0f32; WINDOW];
-                    for (k, dwk) in dw.iter_mut().enumerate() {
-                        if let Some(src) = source(t, k, f) {
-                            let vrow = &vsb[src * width + range.start..src * width + range.end];
-                            *dwk = gorow[range.clone()].iter().zip(vrow).map(|(a, b)| a * b).sum();
+    /// Sizes of one call.
+    #[derive(Clone, Copy, Debug)]
+    struct Dims {
+        b: usize,
+        f: usize,
+        c: usize,
+        h: usize,
+    }
+
+    impl Dims {
+        fn width(&self) -> usize {
+            self.c + self.h
+        }
+    }
+
+    /// What the backward pass needs.
+    #[derive(Clone, Debug)]
+    struct Saved {
+        dims: Dims,
+        vs: FlexTensor,
+        /// Window weights `[B, F, H, 3]` (0 where out of range).
+        w: Vec<f32>,
+    }
+
+    /// The source frame of window position k for output frame t, if in range.
+    #[inline]
+    fn source(t: usize, k: usize, f: usize) -> Option<usize> {
+        (t + k).checked_sub(1).filter(|&s| s < f)
+    }
+
+    fn forward(vs: FlexTensor, rpe: FlexTensor, heads: usize) -> (FlexTensor, Saved) {
+        let vs = contiguous(vs);
+        let rpe = contiguous(rpe);
+        let shape = vs.layout().shape();
+        let dims = Dims {
+            b: shape[0],
+            f: shape[1],
+            c: shape[2] - heads,
+            h: heads,
+        };
+        let Dims { b, f, c, h } = dims;
+        let width = dims.width();
+        let d = c / h;
+        let (vsv, rpev) = (values(&vs), values(&rpe));
+        let mut w = vec![0f32; b * f * h * WINDOW];
+        let mut o = vec![0f32; b * f * c];
+        o.par_chunks_mut(f * c)
+            .zip(w.par_chunks_mut(f * h * WINDOW))
+            .zip(vsv.par_chunks(f * width))
+            .for_each(|((ob, wb), vsb)| {
+                for t in 0..f {
+                    for hi in 0..h {
+                        let mut logits = [f32::NEG_INFINITY; WINDOW];
+                        for (k, l) in logits.iter_mut().enumerate() {
+                            if let Some(src) = source(t, k, f) {
+                                *l = vsb[src * width + c + hi] + rpev[hi * WINDOW + k];
+                            }
+                        }
+                        let max = logits.iter().copied().fold(f32::NEG_INFINITY, f32::max);
+                        let mut e = [0f32; WINDOW];
+                        for k in 0..WINDOW {
+                            if source(t, k, f).is_some() {
+                                e[k] = exp(logits[k] - max);
+                            }
+                        }
+                        let den = e[0] + e[1] + e[2];
+                        let wt = &mut wb[(t * h + hi) * WINDOW..(t * h + hi + 1) * WINDOW];
+                        for k in 0..WINDOW {
+                            wt[k] = e[k] / den;
                         }
                     }
-                    let mean = wt[0] * dw[0] + wt[1] * dw[1] + wt[2] * dw[2];
+                    let orow = &mut ob[t * c..(t + 1) * c];
                     for k in 0..WINDOW {
                         let Some(src) = source(t, k, f) else { continue };
-                        let dl = wt[k] * (dw[k] - mean);
-                        gb[src * width + c + hi] += dl;
-                        grpe[hi * WINDOW + k] += f64::from(dl);
-                        let wk = wt[k];
-                        let gv = &mut gb[src * width + range.start..src * width + range.end];
-                        for (g, &go) in gv.iter_mut().zip(&gorow[range.clone()]) {
-                            *g += wk * go;
+                        let vrow = &vsb[src * width..src * width + c];
+                        for hi in 0..h {
+                            let wk = wb[(t * h + hi) * WINDOW + k];
+                            let range = hi * d..(hi + 1) * d;
+                            for (acc, &v) in orow[range.clone()].iter_mut().zip(&vrow[range]) {
+                                *acc += wk * v;
+                            }
                         }
                     }
                 }
+            });
+        (tensor(o, &[b, f, c]), Saved { dims, vs, w })
+    }
+
+    /// Gradients of (vs, rpe).
+    fn backward(saved: &Saved, go: FlexTensor) -> (FlexTensor, FlexTensor) {
+        let Dims { b, f, c, h } = saved.dims;
+        let width = saved.dims.width();
+        let d = c / h;
+        let go = contiguous(go);
+        let (gov, vsv) = (values(&go), values(&saved.vs));
+        let mut gvs = vec![0f32; b * f * width];
+        let partial: Vec<Vec<f64>> = gvs
+            .par_chunks_mut(f * width)
+            .zip(vsv.par_chunks(f * width))
+            .zip(
+                gov.par_chunks(f * c)
+                    .zip(saved.w.par_chunks(f * h * WINDOW)),
+            )
+            .map(|((gb, vsb), (gob, wb))| {
+                let mut grpe = vec![0f64; h * WINDOW];
+                for t in 0..f {
+                    let gorow = &gob[t * c..(t + 1) * c];
+                    for hi in 0..h {
+                        let range = hi * d..(hi + 1) * d;
+                        let wt = &wb[(t * h + hi) * WINDOW..(t * h + hi + 1) * WINDOW];
+                        let mut dw = [0f32; WINDOW];
+                        for (k, dwk) in dw.iter_mut().enumerate() {
+                            if let Some(src) = source(t, k, f) {
+                                let vrow = &vsb[src * width + range.start..src * width + range.end];
+                                *dwk = gorow[range.clone()]
+                                    .iter()
+                                    .zip(vrow)
+                                    .map(|(a, b)| a * b)
+                                    .sum();
+                            }
+                        }
+                        let mean = wt[0] * dw[0] + wt[1] * dw[1] + wt[2] * dw[2];
+                        for k in 0..WINDOW {
+                            let Some(src) = source(t, k, f) else { continue };
+                            let dl = wt[k] * (dw[k] - mean);
+                            gb[src * width + c + hi] += dl;
+                            grpe[hi * WINDOW + k] += f64::from(dl);
+                            let wk = wt[k];
+                            let gv = &mut gb[src * width + range.start..src * width + range.end];
+                            for (g, &go) in gv.iter_mut().zip(&gorow[range.clone()]) {
+                                *g += wk * go;
+                            }
+                        }
+                    }
+                }
+                grpe
+            })
+            .collect();
+        let mut grpe = vec![0f64; h * WINDOW];
+        for p in partial {
+            for (a, v) in grpe.iter_mut().zip(p) {
+                *a += v;
             }
-            grpe
-        })
-        .collect();
-    let mut grpe = vec![0f64; h * WINDOW];
-    for p in partial {
-        for (a, v) in grpe.iter_mut().zip(p) {
-            *a += v;
         }
+        let grpe: Vec<f32> = grpe.into_iter().map(|v| v as f32).collect();
+        (tensor(gvs, &[b, f, width]), tensor(grpe, &[h, WINDOW]))
     }
-    let grpe: Vec<f32> = grpe.into_iter().map(|v| v as f32).collect();
-    (tensor(gvs, &[b, f, width]), tensor(grpe, &[h, WINDOW]))
-}
 
-#[derive(Debug)]
-struct WindowAttentionBackward;
+    #[derive(Debug)]
+    struct WindowAttentionBackward;
 
-impl Backward<Flex, 2> for WindowAttentionBackward {
-    type State = Saved;
+    impl Backward<Flex, 2> for WindowAttentionBackward {
+        type State = Saved;
 
-    fn backward(self, ops: Ops<Self::State, 2>, grads: &mut Gradients, _: &mut Checkpointer) {
-        let [pvs, prpe] = ops.parents;
-        let go = grads.consume::<Flex>(&ops.node);
-        let (gvs, grpe) = backward(&ops.state, go);
-        for (parent, grad) in [(pvs, gvs), (prpe, grpe)] {
-            if let Some(node) = parent {
-                grads.register::<Flex>(node.id, grad);
+        fn backward(self, ops: Ops<Self::State, 2>, grads: &mut Gradients, _: &mut Checkpointer) {
+            let [pvs, prpe] = ops.parents;
+            let go = grads.consume::<Flex>(&ops.node);
+            let (gvs, grpe) = backward(&ops.state, go);
+            for (parent, grad) in [(pvs, gvs), (prpe, grpe)] {
+                if let Some(node) = parent {
+                    grads.register::<Flex>(node.id, grad);
+                }
             }
         }
     }
-}
 
-fn autodiff(vs: bridge::AdTensor, rpe: bridge::AdTensor, heads: usize) -> bridge::AdTensor {
-    let (vs, gvs) = vs.into_parts();
-    let (rpe, grpe) = rpe.into_parts();
-    match WindowAttentionBackward
-        .prepare::<NoCheckpointing>([gvs, grpe])
-        .compute_bound()
-        .stateful()
-    {
-        OpsKind::Tracked(prep) => {
-            let (o, saved) = forward(vs, rpe, heads);
-            prep.finish(saved, o)
+    fn autodiff(vs: bridge::AdTensor, rpe: bridge::AdTensor, heads: usize) -> bridge::AdTensor {
+        let (vs, gvs) = vs.into_parts();
+        let (rpe, grpe) = rpe.into_parts();
+        match WindowAttentionBackward
+            .prepare::<NoCheckpointing>([gvs, grpe])
+            .compute_bound()
+            .stateful()
+        {
+            OpsKind::Tracked(prep) => {
+                let (o, saved) = forward(vs, rpe, heads);
+                prep.finish(saved, o)
+            }
+            OpsKind::UnTracked(prep) => prep.finish(forward(vs, rpe, heads).0),
         }
-        OpsKind::UnTracked(prep) => prep.finish(forward(vs, rpe, heads).0),
     }
 }
 
-#[cfg(test)]
+#[cfg(all(test, feature = "flex"))]
 mod tests {
     use super::*;
     use crate::test_util::{assert_close, grad_of, random};
@@ -278,14 +314,30 @@ mod tests {
     fn gradients_match_reference() {
         let dev = Device::flex().autodiff();
         for (b, f, h, d) in [(2, 5, 2, 4), (1, 1, 1, 3), (2, 7, 4, 8)] {
-            let vs = (random([b, f, h * d + h], &dev) * 2.0).detach().require_grad();
+            let vs = (random([b, f, h * d + h], &dev) * 2.0)
+                .detach()
+                .require_grad();
             let rpe = random([h, WINDOW], &dev).require_grad();
             let r = random([b, f, h * d], &dev);
-            let got = (window_attention(vs.clone(), rpe.clone(), h) * r.clone()).sum().backward();
-            let want = (window_attention_reference(vs.clone(), rpe.clone(), h) * r).sum().backward();
-            assert_close("window_attention dvs", grad_of(&vs, &got), grad_of(&vs, &want), 1e-5);
+            let got = (window_attention(vs.clone(), rpe.clone(), h) * r.clone())
+                .sum()
+                .backward();
+            let want = (window_attention_reference(vs.clone(), rpe.clone(), h) * r)
+                .sum()
+                .backward();
+            assert_close(
+                "window_attention dvs",
+                grad_of(&vs, &got),
+                grad_of(&vs, &want),
+                1e-5,
+            );
             if f > 1 {
-                assert_close("window_attention drpe", grad_of(&rpe, &got), grad_of(&rpe, &want), 1e-5);
+                assert_close(
+                    "window_attention drpe",
+                    grad_of(&rpe, &got),
+                    grad_of(&rpe, &want),
+                    1e-5,
+                );
             }
         }
     }

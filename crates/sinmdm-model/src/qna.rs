@@ -1,5 +1,5 @@
-//! The QnA local-attention layer and its residual block (MODEL.md §2.5), on `[B, C, F]`
-//! tensors. C = heads × head_dim; hidden channel c belongs to head `c / head_dim`.
+//! The QnA local-attention layer and its residual block (MODEL.md §2.5), on channels-last
+//! `[B, F, C]` tensors. C = heads × head_dim; hidden channel c belongs to head `c / head_dim`.
 //!
 //! ```text
 //! q̂_h     = query_h / (‖query_h‖ + 1e-6) / √head_dim        one learned query per head
@@ -9,24 +9,22 @@
 //! QnA(u)  = W_o o + b_o;   block(h) = h + QnA(GN(h))
 //! ```
 //!
-//! Because q̂ is shared by all windows, `s` is computed once as `[B, H, F]` with the query folded
-//! into Wk (`Wk·q̂`, a `[C, H]` matrix); the window is then three shifted terms. The softmax
-//! subtracts the per-window maximum (allowed by MODEL.md §2.5; the reference does not).
+//! Because q̂ is shared by all windows, `s` is computed once per frame with the query folded into
+//! Wk (`Wk·q̂`, a `[C, H]` matrix), in the same GEMM as the values: `u·[W_vᵀ | Wk·q̂]`. The window
+//! softmax and weighted sum are one fused op (`sinmdm_kernels::window_attention`, which subtracts
+//! the per-window maximum: allowed by MODEL.md §2.5; the reference does not).
 
 use burn::module::Param;
 use burn::nn::conv::Conv1d;
 use burn::nn::{GroupNorm, Initializer};
 use burn::prelude::*;
-use burn::tensor::ops::PadMode;
+use sinmdm_kernels::{Activation, window_attention};
 
+use crate::channels_last::{bias_of, conv1, conv1_matrix, norm_act};
 use crate::resblock::{group_norm, torch_conv};
 
 /// Window size of the local attention (fixed at 3 in the reference's UNet).
-pub const WINDOW: usize = 3;
-
-/// Logit given to out-of-range window positions: exp of it is exactly 0 in f32, and, unlike
-/// −∞, it cannot create NaNs in the backward pass.
-const OUTSIDE: f32 = -1.0e30;
+pub const WINDOW: usize = sinmdm_kernels::window_attention::WINDOW;
 
 /// The fused QnA layer (reference `FusedQnA1d`, key prefix `….attention`).
 #[derive(Module, Debug)]
@@ -68,59 +66,34 @@ impl QnA {
         }
     }
 
-    /// Per-head, per-frame key scores `s [B, H, F]` for `u [B, C, F]`.
-    pub fn scores(&self, u: Tensor<3>) -> Tensor<3> {
+    /// The key-score projection with the query folded in: `M [C, H]` and bias `[H]`, so that
+    /// `s[t, h] = u[t]·M[:, h] + bias[h]`.
+    fn score_projection(&self) -> (Tensor<2>, Tensor<1>) {
         let (h, d) = (self.num_heads, self.head_dim);
         let c = h * d;
         let q = self.query.val().reshape([h, d]);
         let norm = q.clone().square().sum_dim(1).sqrt(); // [H, 1]
         let q_hat = q / (norm + 1e-6) / (d as f64).sqrt(); // [H, d]
-        // Fold the query into the key projection: M[i, h] = Σ_j Wk[i, h·d + j] · q̂[h, j].
+        // M[i, h] = Σ_j Wk[i, h·d + j] · q̂[h, j].
         let m = (self.wk.val().reshape([c, h, d]) * q_hat.clone().reshape([1, h, d]))
             .sum_dim(2)
             .reshape([c, h]);
         let bias = (self.wk_bias.val().reshape([h, d]) * q_hat)
             .sum_dim(1)
-            .reshape([1, h, 1]);
-        m.transpose().unsqueeze_dim::<3>(0).matmul(u) + bias
+            .reshape([h]);
+        (m, bias)
     }
 
-    /// Window weights as WINDOW tensors `[B, H, F]`: entry k is the weight of frame `t + k − 1`
-    /// for output frame t (zero where that frame is out of range); the three sum to 1.
-    pub fn window_weights(&self, s: Tensor<3>) -> [Tensor<3>; WINDOW] {
-        let [_, h, f] = s.dims();
-        let sp = s.pad([(1, 1)], PadMode::Constant(OUTSIDE));
-        let shifted: [Tensor<3>; WINDOW] = std::array::from_fn(|k| sp.clone().narrow(2, k, f));
-        // Per-window max for stability; the centre frame is always in range, so it is finite.
-        let max = shifted[0]
-            .clone()
-            .max_pair(shifted[1].clone())
-            .max_pair(shifted[2].clone())
-            .detach();
-        let rpe = self.rpe.val();
-        let a: [Tensor<3>; WINDOW] = std::array::from_fn(|k| {
-            let bias = rpe.clone().narrow(1, k, 1).reshape([1, h, 1]);
-            (shifted[k].clone() - max.clone() + bias).exp()
-        });
-        let den = a[0].clone() + a[1].clone() + a[2].clone();
-        a.map(|ak| ak / den.clone())
-    }
-
-    /// `QnA(u)`: `u [B, C, F]` (already GroupNorm'd) → `[B, C, F]`.
+    /// `QnA(u)`: `u [B, F, C]` (already GroupNorm'd) → `[B, F, C]`.
     pub fn forward(&self, u: Tensor<3>) -> Tensor<3> {
-        let [b, c, f] = u.dims();
-        let (h, d) = (self.num_heads, self.head_dim);
-        let w = self.window_weights(self.scores(u.clone()));
-        let v = self
-            .to_v
-            .forward(u)
-            .reshape([b, h, d, f])
-            .pad([(1, 1)], PadMode::Constant(0.0));
-        let shifted =
-            |k: usize, wk: Tensor<3>| v.clone().narrow(3, k, f) * wk.reshape([b, h, 1, f]);
-        let [w0, w1, w2] = w;
-        let o = (shifted(0, w0) + shifted(1, w1) + shifted(2, w2)).reshape([b, c, f]);
-        self.to_out.forward(o)
+        let [b, f, c] = u.dims();
+        let h = self.num_heads;
+        let (m, score_bias) = self.score_projection();
+        // Values and key scores in one GEMM: [B·F, C] × [C, C + H].
+        let w = Tensor::cat(vec![conv1_matrix(&self.to_v), m], 1);
+        let bias = Tensor::cat(vec![bias_of(&self.to_v), score_bias], 0).reshape([1, c + h]);
+        let vs = (u.reshape([b * f, c]).matmul(w) + bias).reshape([b, f, c + h]);
+        conv1(&self.to_out, window_attention(vs, self.rpe.val(), h))
     }
 }
 
@@ -143,12 +116,13 @@ impl QnaBlock {
         }
     }
 
-    /// The attention term alone, `QnA(GN(h))` (the reference's `in1_qna_core`).
+    /// The attention term alone, `QnA(GN(h))` (the reference's `in1_qna_core`), `[B, F, C]`.
     pub fn core(&self, h: Tensor<3>) -> Tensor<3> {
-        self.attention.forward(self.norm.forward(h))
+        self.attention
+            .forward(norm_act(&self.norm, h, Activation::Identity))
     }
 
-    /// `h + QnA(GN(h))`.
+    /// `h + QnA(GN(h))` for `h [B, F, C]`.
     pub fn forward(&self, h: Tensor<3>) -> Tensor<3> {
         h.clone() + self.core(h)
     }
@@ -252,7 +226,7 @@ mod tests {
         for f in [1, 2, 5] {
             let u = Tensor::<3>::random([2, heads * d, f], Distribution::Normal(0.0, 1.5), &dev);
             let host_u = host(u.clone());
-            let got = host(layer.forward(u));
+            let got = host(layer.forward(u.swap_dims(1, 2)).swap_dims(1, 2));
             let want = naive(&layer, &host_u, 2, f);
             let err = got
                 .iter()
@@ -264,23 +238,5 @@ mod tests {
             assert!(scale > 0.1, "test must produce non-trivial outputs");
             assert!(err < 1e-5 * scale.max(1.0), "F={f}: {err:e}");
         }
-    }
-
-    #[test]
-    fn window_weights_are_a_partition_of_unity_with_zero_outside() {
-        let dev = Device::flex();
-        let mut layer = QnA::new(2, 4, &dev);
-        layer.rpe = random_param([2, WINDOW], &dev);
-        // Large scores stress the max subtraction; exp without it would overflow at 100.
-        let s = Tensor::<3>::random([1, 2, 4], Distribution::Uniform(-100.0, 100.0), &dev);
-        let [w0, w1, w2] = layer.window_weights(s);
-        let (w0, w1, w2) = (host(w0), host(w1), host(w2));
-        for i in 0..8 {
-            assert!((w0[i] + w1[i] + w2[i] - 1.0).abs() < 1e-6);
-            assert!(w0[i].is_finite() && w1[i].is_finite() && w2[i].is_finite());
-        }
-        // Frame t = 0 has no previous frame, t = F−1 no next frame (per head: 4 frames).
-        assert_eq!((w0[0], w0[4]), (0.0, 0.0));
-        assert_eq!((w2[3], w2[7]), (0.0, 0.0));
     }
 }

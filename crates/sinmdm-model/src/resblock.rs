@@ -1,4 +1,4 @@
-//! The scale-shift ResBlock (MODEL.md §2.4), on `[B, C, F]` tensors (channels first, time last):
+//! The scale-shift ResBlock (MODEL.md §2.4), on channels-last `[B, F, C]` tensors:
 //!
 //! ```text
 //! h     = Conv3(SiLU(GN(x)))                 in_layers
@@ -8,15 +8,17 @@
 //! out   = skip(x) + h                        skip = identity, or a 1×1 conv when cin ≠ width
 //! ```
 //!
-//! `SiLU(emb)` is shared by every block, so the caller passes it in precomputed.
+//! `SiLU(emb)` is shared by every block, so the caller passes it in precomputed. GroupNorm, the
+//! scale-shift and SiLU run as one fused op; the convolutions as GEMMs (`crate::channels_last`).
 
 use burn::nn::conv::{Conv1d, Conv1dConfig};
 use burn::nn::{
     Dropout, DropoutConfig, GroupNorm, GroupNormConfig, Initializer, Linear, PaddingConfig1d,
 };
 use burn::prelude::*;
-use burn::tensor::activation::silu;
+use sinmdm_kernels::Activation;
 
+use crate::channels_last::{conv1, conv3, norm_act, norm_scale_shift_act};
 use crate::embedding::torch_linear;
 
 /// A Conv1d with PyTorch's default init U(±1/√(cin·k)), zero "same" padding.
@@ -97,20 +99,16 @@ impl ResBlock {
         }
     }
 
-    /// `x [B, cin, F]`, `emb_silu = SiLU(emb) [B, emb_dim]` → `[B, width, F]`.
+    /// `x [B, F, cin]` (channels last), `emb_silu = SiLU(emb) [B, emb_dim]` → `[B, F, width]`.
     pub fn forward(&self, x: Tensor<3>, emb_silu: Tensor<2>) -> Tensor<3> {
-        let [batch, _, _] = x.dims();
-        let h = self.in_conv.forward(silu(self.in_norm.forward(x.clone())));
-        let ss = self
-            .emb_linear
-            .forward(emb_silu)
-            .reshape([batch, 2 * self.width, 1]);
+        let h = conv3(&self.in_conv, norm_act(&self.in_norm, x.clone(), Activation::Silu));
+        let ss = self.emb_linear.forward(emb_silu);
         let scale = ss.clone().narrow(1, 0, self.width);
         let shift = ss.narrow(1, self.width, self.width);
-        let h = self.out_norm.forward(h) * (scale + 1.0) + shift;
-        let h = self.out_conv.forward(self.dropout.forward(silu(h)));
+        let h = norm_scale_shift_act(&self.out_norm, h, scale, shift, Activation::Silu);
+        let h = conv3(&self.out_conv, self.dropout.forward(h));
         let skip = match &self.skip {
-            Some(conv) => conv.forward(x),
+            Some(conv) => conv1(conv, x),
             None => x,
         };
         skip + h

@@ -103,20 +103,23 @@ impl TrainConfig {
         }
     }
 
-    /// A faster-than-paper recipe (placeholder values, to be tuned): width 128, batch 16,
-    /// 3,000 steps, lr 2e-4 constant, dropout 0.5.
+    /// The CPU recipe, the CLI default: width 128, batch 16 random 64-frame crops (the
+    /// receptive field is 23 frames, so a crop sees whole motifs at a fraction of the cost:
+    /// 4.9× more steps per second than whole 131-frame clips), 1,500 steps, lr 4e-4 constant,
+    /// dropout 0.5. About 10 minutes on a loaded 2-core CPU; the ablation behind it is in
+    /// `bench/results/fast_preset.md`.
     pub fn fast(channels: usize) -> Self {
         Self {
             unet: UNetConfig::paper(channels).with_width(128),
-            steps: 3_000,
+            steps: 1_500,
             batch: 16,
-            lr: 2e-4,
+            lr: 4e-4,
             lr_gamma: None,
             augment: true,
             seed: 10,
             checkpoint_every: 500,
             smooth_weight: 0.0,
-            crop: None,
+            crop: Some(64),
         }
     }
 

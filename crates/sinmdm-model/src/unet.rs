@@ -1,9 +1,11 @@
 //! The QnA-UNet (MODEL.md §2.2): one input conv, ResBlock+QnA, ResBlock+QnA, a single long skip
 //! (concat `[current, skip]`), ResBlock+QnA, then GN → SiLU → zero conv. No down/upsampling.
 //!
-//! Tensors are `[B, C, F]`, channels first, time last. An odd F gets one zero frame appended
-//! before the first conv (it takes part in every GroupNorm) and the output is cropped back, as in
-//! the reference. The output is the x0 prediction.
+//! The interface is `[B, C, F]`, channels first, time last, like the reference. Inside, the
+//! network runs channels last (`[B, F, C]`, one transpose at each end) so that every convolution
+//! is a GEMM over frames and GroupNorm+SiLU are fused (see `crate::channels_last`). An odd F gets
+//! one zero frame appended before the first conv (it takes part in every GroupNorm) and the output
+//! is cropped back, as in the reference. The output is the x0 prediction.
 
 use burn::module::{ModuleVisitor, Param};
 use burn::nn::GroupNorm;
@@ -11,7 +13,9 @@ use burn::nn::conv::Conv1d;
 use burn::prelude::*;
 use burn::tensor::activation::silu;
 use burn::tensor::ops::PadMode;
+use sinmdm_kernels::Activation;
 
+use crate::channels_last::{conv3, norm_act};
 use crate::config::UNetConfig;
 use crate::embedding::{TimestepEmbedding, sinusoid};
 use crate::qna::QnaBlock;
@@ -159,7 +163,8 @@ impl UNet {
         let emb = self.time_embed.forward_sinusoid(temb_sinusoid.clone());
         let emb_silu = silu(emb.clone());
 
-        let h0 = self.input_conv.forward(x);
+        // Channels last from here on.
+        let h0 = conv3(&self.input_conv, x.swap_dims(1, 2));
         let in1_res = self.in1_res.forward(h0.clone(), emb_silu.clone());
         let (h1, in1_qna_core) = if record {
             let core = self.in1_attn.core(in1_res.clone());
@@ -170,26 +175,30 @@ impl UNet {
         let h2 = self
             .out0_attn
             .forward(self.out0_res.forward(h1.clone(), emb_silu.clone()));
-        let cat = Tensor::cat(vec![h2.clone(), h0.clone()], 1);
+        let cat = Tensor::cat(vec![h2.clone(), h0.clone()], 2);
         let h3 = self.out1_attn.forward(self.out1_res.forward(cat, emb_silu));
-        let out_padded = self
-            .out_conv
-            .forward(silu(self.out_norm.forward(h3.clone())));
+        let out = conv3(
+            &self.out_conv,
+            norm_act(&self.out_norm, h3.clone(), Activation::Silu),
+        );
+        // Back to channels first.
+        let out_padded = out.swap_dims(1, 2);
         let y = if frames % 2 == 1 {
             out_padded.clone().narrow(2, 0, frames)
         } else {
             out_padded.clone()
         };
+        let cf = |t: Tensor<3>| t.swap_dims(1, 2);
         let inter = match (record, in1_qna_core) {
             (true, Some(in1_qna_core)) => Some(Intermediates {
                 temb_sinusoid,
                 emb,
-                h0,
-                in1_res,
-                in1_qna_core,
-                h1,
-                h2,
-                h3,
+                h0: cf(h0),
+                in1_res: cf(in1_res),
+                in1_qna_core: cf(in1_qna_core),
+                h1: cf(h1),
+                h2: cf(h2),
+                h3: cf(h3),
                 out_padded,
             }),
             _ => None,

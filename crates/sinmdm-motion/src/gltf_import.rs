@@ -86,7 +86,11 @@ impl Track {
         if t >= self.times[n - 1] {
             return self.values[n - 1].clone();
         }
-        let k = self.times.partition_point(|&x| x <= t).saturating_sub(1).min(n - 2);
+        let k = self
+            .times
+            .partition_point(|&x| x <= t)
+            .saturating_sub(1)
+            .min(n - 2);
         let (t0, t1) = (self.times[k], self.times[k + 1]);
         let a = if t1 > t0 { (t - t0) / (t1 - t0) } else { 0.0 };
         // Exact keyframe hits (the common case) need no blending.
@@ -125,7 +129,10 @@ pub fn from_slice(bytes: &[u8], animation: Option<usize>, path: &Path) -> Result
         .collect();
     let anim = match animation {
         Some(i) => Some(animations.get(i).cloned().ok_or_else(|| {
-            invalid(path, format!("animation {i} requested, the file has {}", animations.len()))
+            invalid(
+                path,
+                format!("animation {i} requested, the file has {}", animations.len()),
+            )
         })?),
         None => animations.first().cloned(),
     };
@@ -138,7 +145,12 @@ pub fn from_slice(bytes: &[u8], animation: Option<usize>, path: &Path) -> Result
             .as_ref()
             .and_then(|a| a.channels().next())
             .map(|c| c.target().node().index())
-            .ok_or_else(|| invalid(path, "no skin and no animation: nothing to read as a skeleton"))?;
+            .ok_or_else(|| {
+                invalid(
+                    path,
+                    "no skin and no animation: nothing to read as a skeleton",
+                )
+            })?;
         let mut top = first_animated;
         while let Some(p) = parent[top] {
             top = p;
@@ -168,7 +180,10 @@ pub fn from_slice(bytes: &[u8], animation: Option<usize>, path: &Path) -> Result
         many => {
             return Err(invalid(
                 path,
-                format!("the skeleton has {} root joints; one is supported", many.len()),
+                format!(
+                    "the skeleton has {} root joints; one is supported",
+                    many.len()
+                ),
             ));
         }
     };
@@ -197,7 +212,10 @@ pub fn from_slice(bytes: &[u8], animation: Option<usize>, path: &Path) -> Result
     for &n in chain.iter().rev() {
         let (t, r, s) = rest(&nodes[n]);
         if (s - DVec3::ONE).abs().max_element() > 1e-6 {
-            warnings.push(format!("node '{}' above the root has scale {s}; ignored", nodes[n].name().unwrap_or("")));
+            warnings.push(format!(
+                "node '{}' above the root has scale {s}; ignored",
+                nodes[n].name().unwrap_or("")
+            ));
         }
         above_t += above_r * t;
         above_r = (above_r * r).normalize();
@@ -218,8 +236,12 @@ pub fn from_slice(bytes: &[u8], animation: Option<usize>, path: &Path) -> Result
             };
             let interpolation = ch.sampler().interpolation();
             let mut values: Vec<Vec<f64>> = match reader.read_outputs() {
-                Some(ReadOutputs::Rotations(r)) => r.into_f32().map(|q| q.map(f64::from).to_vec()).collect(),
-                Some(ReadOutputs::Translations(t)) => t.map(|v| v.map(f64::from).to_vec()).collect(),
+                Some(ReadOutputs::Rotations(r)) => {
+                    r.into_f32().map(|q| q.map(f64::from).to_vec()).collect()
+                }
+                Some(ReadOutputs::Translations(t)) => {
+                    t.map(|v| v.map(f64::from).to_vec()).collect()
+                }
                 Some(ReadOutputs::Scales(_)) => {
                     warnings.push(format!("scale animation of joint {j} ignored"));
                     continue;
@@ -232,7 +254,14 @@ pub fn from_slice(bytes: &[u8], animation: Option<usize>, path: &Path) -> Result
                 warnings.push("CUBICSPLINE tangents ignored (linear between keyframes)".into());
             }
             if times.is_empty() || values.len() != times.len() {
-                return Err(invalid(path, format!("an animation channel of joint {j} has {} times and {} values", times.len(), values.len())));
+                return Err(invalid(
+                    path,
+                    format!(
+                        "an animation channel of joint {j} has {} times and {} values",
+                        times.len(),
+                        values.len()
+                    ),
+                ));
             }
             let track = Track {
                 times,
@@ -258,8 +287,14 @@ pub fn from_slice(bytes: &[u8], animation: Option<usize>, path: &Path) -> Result
         (1, 1.0 / 30.0, 0.0)
     } else {
         let t0 = all.iter().map(|t| t.times[0]).fold(f64::INFINITY, f64::min);
-        let t1 = all.iter().map(|t| t.times[t.times.len() - 1]).fold(f64::NEG_INFINITY, f64::max);
-        let densest = all.iter().max_by_key(|t| t.times.len()).map_or(&all[0], |t| t);
+        let t1 = all
+            .iter()
+            .map(|t| t.times[t.times.len() - 1])
+            .fold(f64::NEG_INFINITY, f64::max);
+        let densest = all
+            .iter()
+            .max_by_key(|t| t.times.len())
+            .map_or(&all[0], |t| t);
         let n = densest.times.len();
         let span = densest.times[n - 1] - densest.times[0];
         if n < 2 || span <= 0.0 {
@@ -291,7 +326,9 @@ pub fn from_slice(bytes: &[u8], animation: Option<usize>, path: &Path) -> Result
             .collect();
         joints.push(Joint {
             name,
-            parent: parent[n].and_then(|p| joint_of.get(&p).copied()).filter(|_| j > 0),
+            parent: parent[n]
+                .and_then(|p| joint_of.get(&p).copied())
+                .filter(|_| j > 0),
             offset,
             channels,
             end_sites,
@@ -319,7 +356,9 @@ pub fn from_slice(bytes: &[u8], animation: Option<usize>, path: &Path) -> Result
             let r = rot_tracks
                 .get(&j)
                 .map_or(*rr, |tr| DQuat::from_slice(&tr.at(t, true)).normalize());
-            let p = pos_tracks.get(&j).map_or(*rt, |tr| DVec3::from_slice(&tr.at(t, false)));
+            let p = pos_tracks
+                .get(&j)
+                .map_or(*rt, |tr| DVec3::from_slice(&tr.at(t, false)));
             if j == 0 {
                 rotations.push((above_r * r).normalize());
                 translations.push(above_t + above_r * p);
@@ -363,7 +402,12 @@ mod tests {
         let skeleton = Skeleton::new(vec![
             j("hips", None, DVec3::new(0.0, 1.0, 0.0), vec![]),
             j("leg.L", Some(0), DVec3::new(0.1, -0.5, 0.0), vec![]),
-            j("foot.L", Some(1), DVec3::new(0.0, -0.45, 0.0), vec![DVec3::new(0.0, 0.0, 0.12)]),
+            j(
+                "foot.L",
+                Some(1),
+                DVec3::new(0.0, -0.45, 0.0),
+                vec![DVec3::new(0.0, 0.0, 0.12)],
+            ),
         ])
         .unwrap();
         let poses = (0..12)
@@ -397,7 +441,12 @@ mod tests {
             let wb = fk::world_pose(&b.skeleton, pb);
             let ea = fk::end_site_positions(&a.skeleton, &wa);
             let eb = fk::end_site_positions(&b.skeleton, &wb);
-            for (x, y) in wa.positions.iter().chain(&ea).zip(wb.positions.iter().chain(&eb)) {
+            for (x, y) in wa
+                .positions
+                .iter()
+                .chain(&ea)
+                .zip(wb.positions.iter().chain(&eb))
+            {
                 worst = worst.max((*x - *y).length());
             }
         }
@@ -413,11 +462,24 @@ mod tests {
             name: "walk".into(),
             root_offset: DVec3::ZERO,
         }];
-        for bytes in [to_glb_bytes(&ex, &opts).unwrap(), to_gltf_string(&ex, &opts).unwrap().into_bytes()] {
+        for bytes in [
+            to_glb_bytes(&ex, &opts).unwrap(),
+            to_gltf_string(&ex, &opts).unwrap().into_bytes(),
+        ] {
             let back = from_slice(&bytes, None, Path::new("mem.glb")).unwrap();
             assert_eq!(back.clip.frame_count(), 12);
-            assert!((back.clip.frame_time - 1.0 / 30.0).abs() < 1e-6, "{}", back.clip.frame_time);
-            let names: Vec<&str> = back.clip.skeleton.joints().iter().map(|j| j.name.as_str()).collect();
+            assert!(
+                (back.clip.frame_time - 1.0 / 30.0).abs() < 1e-6,
+                "{}",
+                back.clip.frame_time
+            );
+            let names: Vec<&str> = back
+                .clip
+                .skeleton
+                .joints()
+                .iter()
+                .map(|j| j.name.as_str())
+                .collect();
             assert_eq!(names, ["hips", "leg.L", "foot.L"]);
             assert_eq!(back.clip.skeleton.joint(2).end_sites.len(), 1);
             assert_eq!(back.animation.as_deref(), Some("walk"));
@@ -439,11 +501,19 @@ mod tests {
             arrangement: Arrangement::Crowd,
             ..ExportOptions::default()
         };
-        let back = from_slice(&to_glb_bytes(&ex, &opts).unwrap(), None, Path::new("crowd.glb")).unwrap();
+        let back = from_slice(
+            &to_glb_bytes(&ex, &opts).unwrap(),
+            None,
+            Path::new("crowd.glb"),
+        )
+        .unwrap();
         // Verbatim names come back from extras.joint.
         assert_eq!(back.clip.skeleton.joint(1).name, "leg.L");
         let shift = back.clip.poses[3].translations[0] - c.poses[3].translations[0];
-        assert!(shift.abs_diff_eq(DVec3::new(2.0, 0.0, -1.0), 1e-6), "{shift}");
+        assert!(
+            shift.abs_diff_eq(DVec3::new(2.0, 0.0, -1.0), 1e-6),
+            "{shift}"
+        );
         assert!(from_slice(b"not a gltf", None, Path::new("x.glb")).is_err());
     }
 }

@@ -75,8 +75,7 @@ pub struct FrameRanges {
 }
 
 const RANGES_FIELD: &str = "ranges";
-const RANGES_HELP: &str =
-    "expected START-END ranges separated by commas, in frames (0-30,60-end) or seconds \
+const RANGES_HELP: &str = "expected START-END ranges separated by commas, in frames (0-30,60-end) or seconds \
      (0-1.0s,3.0s-end)";
 
 /// Parses one bound; `seconds` says whether the range is in seconds.
@@ -119,7 +118,10 @@ impl FromStr for FrameRanges {
 
     fn from_str(s: &str) -> Result<FrameRanges> {
         if s.trim().is_empty() {
-            return Err(invalid(RANGES_FIELD, format!("no ranges given; {RANGES_HELP}")));
+            return Err(invalid(
+                RANGES_FIELD,
+                format!("no ranges given; {RANGES_HELP}"),
+            ));
         }
         let mut specs = Vec::new();
         for part in s.split(',') {
@@ -549,12 +551,16 @@ pub fn body_parts(skeleton: &Skeleton, contact_joints: &[usize]) -> Result<BodyP
     }
     let legs: Vec<usize> = skeleton
         .children(hip)
-        .filter(|&c| contact_joints.iter().any(|&k| k < n && branch[k] == Some(c)))
+        .filter(|&c| {
+            contact_joints
+                .iter()
+                .any(|&k| k < n && branch[k] == Some(c))
+        })
         .collect();
     let mut lower: Vec<usize> = chain.clone();
     let mut upper = Vec::new();
-    for j in 0..n {
-        match branch[j] {
+    for (j, b) in branch.iter().enumerate() {
+        match *b {
             Some(b) if legs.contains(&b) => lower.push(j),
             Some(_) => upper.push(j),
             None => {}
@@ -649,7 +655,11 @@ mod tests {
         assert!(msg("5-5", 10).contains("is empty"));
         assert!(msg("8-3", 10).contains("is inverted"));
         assert!(msg("2s-1s", 100).contains("is inverted"));
-        assert!(msg("0-11", 10).contains("outside the clip"), "{}", msg("0-11", 10));
+        assert!(
+            msg("0-11", 10).contains("outside the clip"),
+            "{}",
+            msg("0-11", 10)
+        );
         assert!(msg("10-end", 10).contains("outside the clip"));
         assert!(msg("abc", 10).contains("not a range"));
         assert!(msg("0-x", 10).contains("not a frame number"));
@@ -665,9 +675,12 @@ mod tests {
         let m = map_ranges(&[0..8, 24..33], 24.0, 33, 30.0, 41).unwrap();
         assert_eq!(m, vec![0..10, 30..41]);
         // Identity at the same rate.
-        assert_eq!(map_ranges(&[3..7], 30.0, 10, 30.0, 10).unwrap(), vec![3..7]);
+        assert_eq!(
+            map_ranges(std::slice::from_ref(&(3..7)), 30.0, 10, 30.0, 10).unwrap(),
+            vec![3..7]
+        );
         // A one-frame range at 120 fps can vanish at 30 fps.
-        assert!(map_ranges(&[1..2], 120.0, 100, 30.0, 25).is_err());
+        assert!(map_ranges(std::slice::from_ref(&(1..2)), 120.0, 100, 30.0, 25).is_err());
     }
 
     #[test]
@@ -698,10 +711,21 @@ mod tests {
         // Namespace-stripped exact names.
         let p: JointSelection = "Pelvis".parse().unwrap();
         assert_eq!(p.resolve(&s, &[]).unwrap(), vec![1]);
-        let err = "Hed".parse::<JointSelection>().unwrap().resolve(&s, &[]).unwrap_err();
+        let err = "Hed"
+            .parse::<JointSelection>()
+            .unwrap()
+            .resolve(&s, &[])
+            .unwrap_err();
         assert!(err.to_string().contains("close matches: Head"), "{err}");
-        let err = "Tail*".parse::<JointSelection>().unwrap().resolve(&s, &[]).unwrap_err();
-        assert!(err.to_string().contains("no joint matches 'Tail*'"), "{err}");
+        let err = "Tail*"
+            .parse::<JointSelection>()
+            .unwrap()
+            .resolve(&s, &[])
+            .unwrap_err();
+        assert!(
+            err.to_string().contains("no joint matches 'Tail*'"),
+            "{err}"
+        );
         assert!("Neck,,Head".parse::<JointSelection>().is_err());
     }
 
@@ -717,9 +741,24 @@ mod tests {
         let low: JointSelection = "lower-body,Head".parse().unwrap();
         assert_eq!(low.resolve(&s, &[3, 5]).unwrap(), vec![0, 1, 2, 3, 4, 5, 8]);
         // No contacts, contacts on every branch, a chain: errors.
-        assert!(body_parts(&s, &[]).unwrap_err().to_string().contains("no branch"));
-        assert!(body_parts(&s, &[3, 5, 8]).unwrap_err().to_string().contains("every branch"));
+        assert!(
+            body_parts(&s, &[])
+                .unwrap_err()
+                .to_string()
+                .contains("no branch")
+        );
+        assert!(
+            body_parts(&s, &[3, 5, 8])
+                .unwrap_err()
+                .to_string()
+                .contains("every branch")
+        );
         let chain = skel(&[("A", None), ("B", Some(0)), ("C", Some(1))]);
-        assert!(body_parts(&chain, &[2]).unwrap_err().to_string().contains("single chain"));
+        assert!(
+            body_parts(&chain, &[2])
+                .unwrap_err()
+                .to_string()
+                .contains("single chain")
+        );
     }
 }

@@ -9,8 +9,10 @@
 //!
 //! Cameras ([`camera`]) are orthographic, Y-up, set by a [`View`] (azimuth/elevation; by default
 //! side-on to the direction of travel, or three-quarter front for motion in place). A GIF's
-//! camera is fixed and fitted to the bounding box of the whole motion; a contact sheet's cells
-//! follow the root over the ground at one common scale, so the figure fills every cell and the
+//! camera is fitted to the bounding box of the whole motion — fixed, or, when the motion travels
+//! so far that a fixed camera would shrink the figure ([`CameraMode::Auto`]), following the root
+//! over the ground at a scale fitted to the motion's bounds relative to the root. Contact-sheet
+//! cells always follow the root, at one common scale, so the figure fills every cell and the
 //! grid shows the travel. In compare mode every clip gets its own panel, all at the same scale.
 //!
 //! Conventions: clips are metres, Y-up ([`Clip`]); image sizes are pixels; GIF delays are
@@ -42,6 +44,24 @@ pub const DEFAULT_CELL_HEIGHT: u32 = 260;
 /// The largest image side accepted.
 pub const MAX_SIDE: u32 = 8192;
 
+/// With [`CameraMode::Auto`], a GIF follows the root when a fixed camera would show the figure
+/// less than this fraction as tall as a following one.
+pub const AUTO_FOLLOW_FILL: f64 = 0.7;
+
+/// How an animation's camera moves.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum CameraMode {
+    /// [`CameraMode::Fixed`] when the whole motion fits at a useful size (see
+    /// [`AUTO_FOLLOW_FILL`]), else [`CameraMode::Follow`].
+    #[default]
+    Auto,
+    /// Fitted once to the bounding box of the whole motion.
+    Fixed,
+    /// Tracks the root over the ground, fitted to the bounding box of the motion relative to
+    /// the root; the grid slides by to show the travel.
+    Follow,
+}
+
 /// How to render.
 #[derive(Clone, Debug, PartialEq)]
 pub struct RenderOptions {
@@ -60,6 +80,8 @@ pub struct RenderOptions {
     pub contact_joints: Option<Vec<usize>>,
     /// Contact speed threshold, m/s.
     pub contact_speed_mps: f64,
+    /// How a GIF's (and a still's) camera moves; contact-sheet cells always follow the root.
+    pub camera: CameraMode,
 }
 
 impl Default for RenderOptions {
@@ -71,6 +93,7 @@ impl Default for RenderOptions {
             fps: None,
             contact_joints: None,
             contact_speed_mps: DEFAULT_CONTACT_SPEED_MPS,
+            camera: CameraMode::Auto,
         }
     }
 }
@@ -99,7 +122,9 @@ impl Image {
 
     /// The colour of pixel (x, y).
     pub fn pixel(&self, x: u32, y: u32) -> Option<draw::Rgb> {
-        self.pixmap.pixel(x, y).map(|p| [p.red(), p.green(), p.blue()])
+        self.pixmap
+            .pixel(x, y)
+            .map(|p| [p.red(), p.green(), p.blue()])
     }
 
     /// The image as PNG bytes.
@@ -137,29 +162,52 @@ fn figures(clips: &[&Clip], opts: &RenderOptions) -> Result<Vec<Figure>> {
                 return Err(invalid(format!("clip {i} has frame time {}", c.frame_time)));
             }
             let n = c.skeleton.len();
-            if c.poses.iter().any(|p| p.rotations.len() != n || p.translations.len() != n) {
-                return Err(invalid(format!("clip {i} does not have one transform per joint")));
+            if c.poses
+                .iter()
+                .any(|p| p.rotations.len() != n || p.translations.len() != n)
+            {
+                return Err(invalid(format!(
+                    "clip {i} does not have one transform per joint"
+                )));
             }
-            if c.poses.iter().any(|p| !p.translations.iter().all(|t| t.is_finite()) || !p.rotations.iter().all(|q| q.is_finite())) {
+            if c.poses.iter().any(|p| {
+                !p.translations.iter().all(|t| t.is_finite())
+                    || !p.rotations.iter().all(|q| q.is_finite())
+            }) {
                 return Err(invalid(format!("clip {i} has non-finite transforms")));
             }
-            Ok(Figure::new(c, opts.contact_joints.as_deref(), opts.contact_speed_mps))
+            Ok(Figure::new(
+                c,
+                opts.contact_joints.as_deref(),
+                opts.contact_speed_mps,
+            ))
         })
         .collect()
 }
 
 fn check_side(name: &str, v: u32) -> Result<u32> {
     if !(16..=MAX_SIDE).contains(&v) {
-        return Err(invalid(format!("{name} {v} px is outside 16 to {MAX_SIDE}")));
+        return Err(invalid(format!(
+            "{name} {v} px is outside 16 to {MAX_SIDE}"
+        )));
     }
     Ok(v)
 }
 
 /// Panel size for `cols × rows` panels showing view bounds of `size`, from the options.
-fn panel_size(size: DVec2, cols: u32, rows: u32, opts: &RenderOptions, default_h: u32) -> Result<(u32, u32)> {
+fn panel_size(
+    size: DVec2,
+    cols: u32,
+    rows: u32,
+    opts: &RenderOptions,
+    default_h: u32,
+) -> Result<(u32, u32)> {
     let aspect = f64::from(auto_width(size, 1000)) / 1000.0;
     let (w, h) = match (opts.width, opts.height) {
-        (Some(w), Some(h)) => (check_side("width", w)? / cols, check_side("height", h)? / rows),
+        (Some(w), Some(h)) => (
+            check_side("width", w)? / cols,
+            check_side("height", h)? / rows,
+        ),
         (None, Some(h)) => {
             let ph = check_side("height", h)? / rows;
             (auto_width(size, ph), ph)
@@ -171,7 +219,9 @@ fn panel_size(size: DVec2, cols: u32, rows: u32, opts: &RenderOptions, default_h
         (None, None) => (auto_width(size, default_h), default_h),
     };
     if w < 8 || h < 8 {
-        return Err(invalid(format!("panels of {w}×{h} px are too small to draw in")));
+        return Err(invalid(format!(
+            "panels of {w}×{h} px are too small to draw in"
+        )));
     }
     check_side("width", w * cols)?;
     check_side("height", h * rows)?;
@@ -215,28 +265,76 @@ fn separators(canvas: &mut Pixmap, cols: u32, rows: u32, w: u32, h: u32) {
     }
 }
 
-/// The fixed cameras of an animation: one panel per figure, fitted to every figure's whole
-/// motion at one common scale.
-struct StaticLayout {
+/// The cameras of an animation: one panel per figure, all at one common scale.
+struct AnimLayout {
+    view: View,
     panel: (u32, u32),
-    cameras: Vec<Camera>,
+    scale: f64,
+    /// View-space centre of each figure's bounds (relative to the root when following).
+    centers: Vec<DVec2>,
+    follow: bool,
 }
 
-fn static_layout(figs: &[Figure], opts: &RenderOptions) -> Result<StaticLayout> {
-    let view = opts.view.unwrap_or_else(|| figs[0].auto_view());
-    let probe = Camera::new(&view, 1.0, DVec2::ZERO, DVec2::ZERO);
-    let bounds: Vec<Bounds2> = figs.iter().map(|f| f.bounds(&probe, false)).collect();
+impl AnimLayout {
+    /// The camera of figure `i` on its frame `f`.
+    fn camera(&self, i: usize, fig: &Figure, f: usize) -> Camera {
+        let pixel = DVec2::new(f64::from(self.panel.0) / 2.0, f64::from(self.panel.1) / 2.0);
+        let mut focus = self.centers[i];
+        if self.follow {
+            let probe = Camera::new(&self.view, 1.0, DVec2::ZERO, DVec2::ZERO);
+            focus += probe.to_view(fig.ground_root(f));
+        }
+        Camera::new(&self.view, self.scale, focus, pixel)
+    }
+}
+
+/// Panel, scale and bound centres for figures seen by `probe` (following the root or not).
+fn fit_panels(
+    figs: &[Figure],
+    probe: &Camera,
+    follow: bool,
+    opts: &RenderOptions,
+) -> Result<((u32, u32), f64, Vec<DVec2>, f64)> {
+    let bounds: Vec<Bounds2> = figs.iter().map(|f| f.bounds(probe, follow)).collect();
     let floor = 0.1 * figs.iter().map(|f| f.height).fold(0.0, f64::max);
     let size = bounds.iter().fold(DVec2::ZERO, |s, b| s.max(b.size(floor)));
-    let cols = figs.len() as u32;
-    let panel = panel_size(size, cols, 1, opts, DEFAULT_GIF_HEIGHT)?;
+    let panel = panel_size(size, figs.len() as u32, 1, opts, DEFAULT_GIF_HEIGHT)?;
     let scale = fit_scale(size, f64::from(panel.0), f64::from(panel.1));
-    let pixel = DVec2::new(f64::from(panel.0) / 2.0, f64::from(panel.1) / 2.0);
-    let cameras = bounds
-        .iter()
-        .map(|b| Camera::new(&view, scale, b.center(), pixel))
-        .collect();
-    Ok(StaticLayout { panel, cameras })
+    // How much of the panel height the tallest figure takes.
+    let tallest = figs.iter().map(|f| f.height).fold(0.0, f64::max);
+    let fill = scale * tallest / f64::from(panel.1);
+    Ok((
+        panel,
+        scale,
+        bounds.iter().map(Bounds2::center).collect(),
+        fill,
+    ))
+}
+
+fn anim_layout(figs: &[Figure], opts: &RenderOptions) -> Result<AnimLayout> {
+    let view = opts.view.unwrap_or_else(|| figs[0].auto_view());
+    let probe = Camera::new(&view, 1.0, DVec2::ZERO, DVec2::ZERO);
+    let fixed = fit_panels(figs, &probe, false, opts)?;
+    let follow = match opts.camera {
+        CameraMode::Fixed => false,
+        CameraMode::Follow => true,
+        CameraMode::Auto => {
+            let tracked = fit_panels(figs, &probe, true, opts)?;
+            fixed.3 < AUTO_FOLLOW_FILL * tracked.3
+        }
+    };
+    let (panel, scale, centers, _) = if follow {
+        fit_panels(figs, &probe, true, opts)?
+    } else {
+        fixed
+    };
+    Ok(AnimLayout {
+        view,
+        panel,
+        scale,
+        centers,
+        follow,
+    })
 }
 
 /// The GIF frame time for clips whose first has `frame_time`: `1/fps` when given, else the
@@ -244,7 +342,9 @@ fn static_layout(figs: &[Figure], opts: &RenderOptions) -> Result<StaticLayout> 
 pub fn gif_frame_time(frame_time: f64, fps: Option<f64>) -> Result<f64> {
     match fps {
         Some(f) if f.is_finite() && f > 0.0 && f <= 100.0 => Ok(1.0 / f),
-        Some(f) => Err(invalid(format!("GIF frame rate {f} is outside (0, 100] fps"))),
+        Some(f) => Err(invalid(format!(
+            "GIF frame rate {f} is outside (0, 100] fps"
+        ))),
         None => {
             let step = (1.0 / (frame_time * MAX_GIF_FPS) - 1e-9).ceil().max(1.0);
             Ok(frame_time * step)
@@ -253,14 +353,20 @@ pub fn gif_frame_time(frame_time: f64, fps: Option<f64>) -> Result<f64> {
 }
 
 /// One frame of the GIF layout at time `t` seconds.
-fn still(figs: &[Figure], layout: &StaticLayout, t: f64) -> Result<Pixmap> {
+fn still(figs: &[Figure], layout: &AnimLayout, t: f64) -> Result<Pixmap> {
     let (w, h) = layout.panel;
     let cols = figs.len() as u32;
-    let mut canvas = Pixmap::new(w * cols, h).ok_or_else(|| invalid("cannot allocate the image"))?;
+    let mut canvas =
+        Pixmap::new(w * cols, h).ok_or_else(|| invalid("cannot allocate the image"))?;
     let mut panel = Pixmap::new(w, h).ok_or_else(|| invalid("cannot allocate a panel"))?;
-    for (i, (fig, cam)) in figs.iter().zip(&layout.cameras).enumerate() {
+    for (i, fig) in figs.iter().enumerate() {
         let f = fig.frame_at(t);
-        let progress = if fig.frames() > 1 { f as f64 / (fig.frames() - 1) as f64 } else { 1.0 };
+        let cam = &layout.camera(i, fig, f);
+        let progress = if fig.frames() > 1 {
+            f as f64 / (fig.frames() - 1) as f64
+        } else {
+            1.0
+        };
         draw::draw_frame(&mut panel, fig, f, cam, progress);
         blit(&mut canvas, &panel, i as u32 * w, 0);
     }
@@ -271,7 +377,7 @@ fn still(figs: &[Figure], layout: &StaticLayout, t: f64) -> Result<Pixmap> {
 /// The clips as one still image at time `t` seconds, laid out as [`render_gif`] lays them.
 pub fn render_still(clips: &[&Clip], t: f64, opts: &RenderOptions) -> Result<Image> {
     let figs = figures(clips, opts)?;
-    let layout = static_layout(&figs, opts)?;
+    let layout = anim_layout(&figs, opts)?;
     Ok(Image {
         pixmap: still(&figs, &layout, t)?,
     })
@@ -280,7 +386,7 @@ pub fn render_still(clips: &[&Clip], t: f64, opts: &RenderOptions) -> Result<Ima
 /// The clips as an animated, looping GIF (bytes), side by side, as long as the longest clip.
 pub fn render_gif(clips: &[&Clip], opts: &RenderOptions) -> Result<Vec<u8>> {
     let figs = figures(clips, opts)?;
-    let layout = static_layout(&figs, opts)?;
+    let layout = anim_layout(&figs, opts)?;
     let dt = gif_frame_time(figs[0].frame_time, opts.fps)?;
     let duration = figs.iter().map(Figure::duration).fold(0.0, f64::max);
     let frames = ((duration / dt) - 1e-6).ceil().max(1.0) as u64;
@@ -308,7 +414,9 @@ pub fn sheet_frames(frames: usize, n: usize) -> Vec<usize> {
 /// left to right, top to bottom); several clips get one row each. Cells follow the root.
 pub fn render_sheet(clips: &[&Clip], n: usize, opts: &RenderOptions) -> Result<Image> {
     if n == 0 || n > 256 {
-        return Err(invalid(format!("a contact sheet of {n} frames; expected 1 to 256")));
+        return Err(invalid(format!(
+            "a contact sheet of {n} frames; expected 1 to 256"
+        )));
     }
     let figs = figures(clips, opts)?;
     let view = opts.view.unwrap_or_else(|| figs[0].auto_view());
@@ -329,16 +437,29 @@ pub fn render_sheet(clips: &[&Clip], n: usize, opts: &RenderOptions) -> Result<I
     let (w, h) = panel_size(size, cols as u32, rows as u32, opts, DEFAULT_CELL_HEIGHT)?;
     let scale = fit_scale(size, f64::from(w), f64::from(h));
     let pixel = DVec2::new(f64::from(w) / 2.0, f64::from(h) / 2.0);
-    let mut canvas =
-        Pixmap::new(w * cols as u32, h * rows as u32).ok_or_else(|| invalid("cannot allocate the image"))?;
-    canvas.fill(tiny_skia::Color::from_rgba8(draw::BACKGROUND[0], draw::BACKGROUND[1], draw::BACKGROUND[2], 255));
+    let mut canvas = Pixmap::new(w * cols as u32, h * rows as u32)
+        .ok_or_else(|| invalid("cannot allocate the image"))?;
+    canvas.fill(tiny_skia::Color::from_rgba8(
+        draw::BACKGROUND[0],
+        draw::BACKGROUND[1],
+        draw::BACKGROUND[2],
+        255,
+    ));
     let mut panel = Pixmap::new(w, h).ok_or_else(|| invalid("cannot allocate a cell"))?;
     for (row, (fig, b)) in figs.iter().zip(&bounds).enumerate() {
         for (i, f) in sheet_frames(fig.frames(), n).into_iter().enumerate() {
-            let (c, r) = if figs.len() == 1 { (i % cols, i / cols) } else { (i, row) };
+            let (c, r) = if figs.len() == 1 {
+                (i % cols, i / cols)
+            } else {
+                (i, row)
+            };
             let focus = b.center() + probe.to_view(fig.ground_root(f));
             let cam = Camera::new(&view, scale, focus, pixel);
-            let progress = if fig.frames() > 1 { f as f64 / (fig.frames() - 1) as f64 } else { 1.0 };
+            let progress = if fig.frames() > 1 {
+                f as f64 / (fig.frames() - 1) as f64
+            } else {
+                1.0
+            };
             draw::draw_frame(&mut panel, fig, f, &cam, progress);
             blit(&mut canvas, &panel, c as u32 * w, r as u32 * h);
         }
@@ -390,27 +511,57 @@ mod tests {
             j("Hips", None, [0.0, 0.95, 0.0], vec![]),
             j("Spine", Some(0), [0.0, 0.3, 0.0], vec![]),
             j("Neck", Some(1), [0.0, 0.25, 0.0], vec![]),
-            j("Head", Some(2), [0.0, 0.08, 0.0], vec![DVec3::new(0.0, 0.12, 0.0)]),
+            j(
+                "Head",
+                Some(2),
+                [0.0, 0.08, 0.0],
+                vec![DVec3::new(0.0, 0.12, 0.0)],
+            ),
             j("LeftUpLeg", Some(0), [0.1, -0.05, 0.0], vec![]),
             j("LeftLeg", Some(4), [0.0, -0.45, 0.0], vec![]),
-            j("LeftFoot", Some(5), [0.0, -0.42, 0.0], vec![DVec3::new(0.0, -0.03, 0.12)]),
+            j(
+                "LeftFoot",
+                Some(5),
+                [0.0, -0.42, 0.0],
+                vec![DVec3::new(0.0, -0.03, 0.12)],
+            ),
             j("RightUpLeg", Some(0), [-0.1, -0.05, 0.0], vec![]),
             j("RightLeg", Some(7), [0.0, -0.45, 0.0], vec![]),
-            j("RightFoot", Some(8), [0.0, -0.42, 0.0], vec![DVec3::new(0.0, -0.03, 0.12)]),
-            j("LeftArm", Some(2), [0.18, 0.0, 0.0], vec![DVec3::new(0.0, -0.55, 0.0)]),
-            j("RightArm", Some(2), [-0.18, 0.0, 0.0], vec![DVec3::new(0.0, -0.55, 0.0)]),
+            j(
+                "RightFoot",
+                Some(8),
+                [0.0, -0.42, 0.0],
+                vec![DVec3::new(0.0, -0.03, 0.12)],
+            ),
+            j(
+                "LeftArm",
+                Some(2),
+                [0.18, 0.0, 0.0],
+                vec![DVec3::new(0.0, -0.55, 0.0)],
+            ),
+            j(
+                "RightArm",
+                Some(2),
+                [-0.18, 0.0, 0.0],
+                vec![DVec3::new(0.0, -0.55, 0.0)],
+            ),
         ])
         .unwrap();
         let poses = (0..frames)
             .map(|f| {
                 let walking = f.saturating_sub(still) as f64 / 30.0;
-                let swing = if f < still { 0.0 } else { 0.5 * (walking * 2.0 * std::f64::consts::PI).sin() };
+                let swing = if f < still {
+                    0.0
+                } else {
+                    0.5 * (walking * 2.0 * std::f64::consts::PI).sin()
+                };
                 let mut rotations = vec![DQuat::IDENTITY; skeleton.len()];
                 rotations[4] = DQuat::from_rotation_x(swing);
                 rotations[7] = DQuat::from_rotation_x(-swing);
                 rotations[10] = DQuat::from_rotation_x(-swing);
                 rotations[11] = DQuat::from_rotation_x(swing);
-                let mut translations: Vec<DVec3> = skeleton.joints().iter().map(|j| j.offset).collect();
+                let mut translations: Vec<DVec3> =
+                    skeleton.joints().iter().map(|j| j.offset).collect();
                 translations[0] = DVec3::new(0.0, 0.95 * size, 1.2 * walking * size);
                 Pose {
                     rotations,
@@ -436,7 +587,9 @@ mod tests {
         for y in 0..img.height() - bar {
             for x in x_range.clone() {
                 let p = img.pixel(x, y).unwrap();
-                let paper = [draw::BACKGROUND, draw::GRID, draw::SHADOW].iter().any(|c| close(p, *c, 40));
+                let paper = [draw::BACKGROUND, draw::GRID, draw::SHADOW]
+                    .iter()
+                    .any(|c| close(p, *c, 40));
                 if !paper {
                     x0 = x0.min(x);
                     x1 = x1.max(x);
@@ -470,7 +623,10 @@ mod tests {
         assert_eq!(img.height(), 200);
         let (x0, y0, x1, y1) = ink_box(&img, 0..img.width());
         let fill = f64::from(y1 - y0) / 200.0;
-        println!("ink box x {x0}..{x1}, y {y0}..{y1}: {:.0}% of the height", 100.0 * fill);
+        println!(
+            "ink box x {x0}..{x1}, y {y0}..{y1}: {:.0}% of the height",
+            100.0 * fill
+        );
         assert!(fill > 0.8, "the figure fills {fill} of the height");
         // The head (white circle) sits at the top, the feet at the bottom.
         let (mut sum, mut n) = (0u64, 0u64);
@@ -484,7 +640,10 @@ mod tests {
         }
         assert!(n > 20, "no head drawn");
         let head_y = sum as f64 / n as f64;
-        assert!(head_y < f64::from(y0) + 0.15 * f64::from(y1 - y0), "head at y {head_y}");
+        assert!(
+            head_y < f64::from(y0) + 0.15 * f64::from(y1 - y0),
+            "head at y {head_y}"
+        );
         // Front view of a body facing +Z: its left (blue) is on the right of the image.
         let mean_x = |c: draw::Rgb| {
             let (mut s, mut k) = (0.0, 0.0);
@@ -502,6 +661,27 @@ mod tests {
     }
 
     #[test]
+    fn long_walks_are_followed_so_the_figure_still_fills_the_frame() {
+        // 10 s at 1.2 m/s: 12 m of travel for a 1.7 m figure.
+        let clip = walker(300, 0, 1.0);
+        let fill = |camera: CameraMode| {
+            let opts = RenderOptions {
+                height: Some(200),
+                camera,
+                ..RenderOptions::default()
+            };
+            let img = render_still(&[&clip], 5.0, &opts).unwrap();
+            let (_, y0, _, y1) = ink_box(&img, 0..img.width());
+            f64::from(y1 - y0) / f64::from(img.height())
+        };
+        let (auto, fixed) = (fill(CameraMode::Auto), fill(CameraMode::Fixed));
+        println!("long walk: figure fills {auto:.2} of the height (auto), {fixed:.2} (fixed)");
+        assert!(auto > 0.8, "{auto}");
+        assert!(fixed < 0.6, "{fixed}");
+        assert!((fill(CameraMode::Follow) - auto).abs() < 1e-9);
+    }
+
+    #[test]
     fn contacts_show_only_while_in_contact() {
         let clip = walker(40, 10, 1.0);
         let opts = RenderOptions {
@@ -512,7 +692,10 @@ mod tests {
         };
         let standing = render_still(&[&clip], 5.0 / 30.0, &opts).unwrap();
         let walking = render_still(&[&clip], 17.0 / 30.0, &opts).unwrap();
-        let (a, b) = (count(&standing, draw::CONTACT), count(&walking, draw::CONTACT));
+        let (a, b) = (
+            count(&standing, draw::CONTACT),
+            count(&walking, draw::CONTACT),
+        );
         println!("contact pixels: standing {a}, walking {b}");
         assert!(a > 20 && b == 0, "standing {a}, walking {b}");
     }
@@ -536,14 +719,25 @@ mod tests {
         let (_, s0, _, s1) = ink_box(&img, 3..w - 3);
         let (_, b0, _, b1) = ink_box(&img, w + 3..2 * w - 3);
         let ratio = f64::from(b1 - b0) / f64::from(s1 - s0);
-        println!("small {}, big {} px tall: ratio {ratio:.3}", s1 - s0, b1 - b0);
+        println!(
+            "small {}, big {} px tall: ratio {ratio:.3}",
+            s1 - s0,
+            b1 - b0
+        );
         assert!((ratio - 2.0).abs() < 0.12, "{ratio}");
     }
 
     #[test]
     fn gif_plays_at_the_clip_rate() {
         let clip = walker(45, 0, 1.0);
-        let bytes = render_gif(&[&clip], &RenderOptions { height: Some(64), ..RenderOptions::default() }).unwrap();
+        let bytes = render_gif(
+            &[&clip],
+            &RenderOptions {
+                height: Some(64),
+                ..RenderOptions::default()
+            },
+        )
+        .unwrap();
         let mut o = gif::DecodeOptions::new();
         o.set_color_output(gif::ColorOutput::Indexed);
         let mut d = o.read_info(&bytes[..]).unwrap();
@@ -573,8 +767,16 @@ mod tests {
         };
         let one = render_sheet(&[&clip], 8, &opts).unwrap();
         let two = render_sheet(&[&clip, &clip], 4, &opts).unwrap();
-        println!("sheet {}×{}, compare sheet {}×{}", one.width(), one.height(), two.width(), two.height());
-        assert!(one.width() <= 800 && one.width() > 780 && one.height() <= 300 && one.height() >= 290);
+        println!(
+            "sheet {}×{}, compare sheet {}×{}",
+            one.width(),
+            one.height(),
+            two.width(),
+            two.height()
+        );
+        assert!(
+            one.width() <= 800 && one.width() > 780 && one.height() <= 300 && one.height() >= 290
+        );
         assert_eq!(two.width(), 800);
         assert_eq!(two.height(), 300);
         assert!(render_sheet(&[&clip], 0, &opts).is_err());

@@ -41,6 +41,9 @@ struct CacheSidecar {
     train_s: f64,
     steps: usize,
     params: usize,
+    /// Peak resident memory of the training run, MiB.
+    #[serde(default)]
+    peak_rss_mib: Option<f64>,
 }
 
 fn clip_args_of(e: &ClipEntry) -> ClipArgs {
@@ -112,8 +115,10 @@ fn train_or_reuse(
     let mut trainer = Trainer::new(config, data.source(Some(clip_hash.to_string())), device)?;
     let bar = ProgressBar::new(steps as u64);
     bar.set_style(
-        ProgressStyle::with_template("  training {bar:30} {pos}/{len} steps {msg} [{elapsed_precise}]")
-            .unwrap_or_else(|_| ProgressStyle::default_bar()),
+        ProgressStyle::with_template(
+            "  training {bar:30} {pos}/{len} steps {msg} [{elapsed_precise}]",
+        )
+        .unwrap_or_else(|_| ProgressStyle::default_bar()),
     );
     let stop = AtomicBool::new(false);
     let outcome = trainer.run(&data.features, None, &stop, &mut |p| {
@@ -130,9 +135,13 @@ fn train_or_reuse(
         train_s,
         steps: trainer.steps_done(),
         params,
+        peak_rss_mib: peak_memory::peak_rss_mib(),
     };
-    std::fs::write(&sidecar_path, serde_json::to_string_pretty(&sidecar)? + "\n")
-        .with_context(|| format!("writing {}", sidecar_path.display()))?;
+    std::fs::write(
+        &sidecar_path,
+        serde_json::to_string_pretty(&sidecar)? + "\n",
+    )
+    .with_context(|| format!("writing {}", sidecar_path.display()))?;
     Ok((sidecar, false))
 }
 
@@ -160,7 +169,11 @@ fn genmm_row(
         .collect();
     files.sort();
     if files.is_empty() {
-        notes.push(format!("{}: no .bvh in {}; skipped", entry.name, folder.display()));
+        notes.push(format!(
+            "{}: no .bvh in {}; skipped",
+            entry.name,
+            folder.display()
+        ));
         return Ok(None);
     }
     peak_memory::reset_peak();
@@ -178,7 +191,11 @@ fn genmm_row(
     let warnings = warnings.into_inner().unwrap_or_else(|e| e.into_inner());
     // One line per kind of warning is enough for a table.
     if let Some(w) = warnings.first() {
-        notes.push(format!("{} GenMM: {} warning(s), e.g. {w}", entry.name, warnings.len()));
+        notes.push(format!(
+            "{} GenMM: {} warning(s), e.g. {w}",
+            entry.name,
+            warnings.len()
+        ));
     }
     let report = scoring::score(gt, &samples, &meta.representation, opts)
         .with_context(|| format!("scoring the GenMM samples of {}", entry.name))?;
@@ -211,15 +228,22 @@ fn run_clip(
     if !clip_path.exists() {
         bail!("clip '{}': {} not found", entry.name, clip_path.display());
     }
-    let bytes = std::fs::read(&clip_path).with_context(|| format!("reading {}", clip_path.display()))?;
+    let bytes =
+        std::fs::read(&clip_path).with_context(|| format!("reading {}", clip_path.display()))?;
     let clip_hash = source_hash(&bytes);
     let loaded = clip::load(&clip_path, &clip_args_of(entry))?;
     let contact_joints = if entry.contact_joints.is_empty() {
         None
     } else {
-        Some(contacts::contact_joints_by_name(&loaded.motion.skeleton, &entry.contact_joints)?)
+        Some(contacts::contact_joints_by_name(
+            &loaded.motion.skeleton,
+            &entry.contact_joints,
+        )?)
     };
-    let name = clip_path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+    let name = clip_path
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default();
     let data = prepare(
         &loaded.motion,
         &loaded.clip,
@@ -233,7 +257,8 @@ fn run_clip(
         },
     )?;
     let meta = &data.meta;
-    let gt = ScoredMotion::from_features(features_from_model(&data.features)?, &meta.representation)?;
+    let gt =
+        ScoredMotion::from_features(features_from_model(&data.features)?, &meta.representation)?;
     let frames = parse_length(&m.length, gt.features.frames(), meta.fps())?;
     let opts = EvalOptions {
         intra_seed: m.seed,
@@ -258,11 +283,19 @@ fn run_clip(
         config.checkpoint_every = 0;
         let key = cache_key(&clip_hash, entry, &config, preset);
         let model_path = cache_dir.join(format!("{}-{}-{key}.model", entry.name, preset.as_str()));
-        let (facts, cached) = train_or_reuse(&data, config, &clip_hash, &model_path, reuse, device)?;
+        let (facts, cached) =
+            train_or_reuse(&data, config, &clip_hash, &model_path, reuse, device)?;
         let generator = Generator::load(&model_path, device)
             .with_context(|| format!("loading {}", model_path.display()))?;
         let started = Instant::now();
-        let samples = model_samples(&generator, frames, m.samples, m.seed, sampler, &mut |_, _| {})?;
+        let samples = model_samples(
+            &generator,
+            frames,
+            m.samples,
+            m.seed,
+            sampler,
+            &mut |_, _| {},
+        )?;
         let sample_s = started.elapsed().as_secs_f64();
         let motion_s = (m.samples * frames) as f64 / meta.fps();
         let report = scoring::score(&gt, &samples, &meta.representation, &opts)
@@ -286,7 +319,9 @@ fn run_clip(
             params: Some(facts.params),
             cached,
             sample_s_per_motion_s: Some(sample_s / motion_s),
-            peak_rss_mib: peak_memory::peak_rss_mib(),
+            // A reused model still reports its training peak.
+            peak_rss_mib: peak_memory::peak_rss_mib()
+                .map(|p| p.max(facts.peak_rss_mib.unwrap_or(0.0))),
         });
     }
     if let Some(folder) = &entry.genmm {
@@ -298,33 +333,73 @@ fn run_clip(
     Ok(())
 }
 
-/// The radar axes over the averaged methods.
-fn radar_axes(avgs: &[tables::Average]) -> Vec<Axis> {
+/// The radar axes over the averaged methods. Ratio axes (1 is ideal) average the per-clip
+/// scores `min(v, 1/v)`, so that 0.1 on one clip and 2.8 on another do not average to "ideal".
+fn radar_axes(rows: &[Row], avgs: &[tables::Average]) -> Vec<Axis> {
     let spec: [(&str, &str, AxisKind); 12] = [
         ("coverage", k::COVERAGE, AxisKind::Higher(Some(100.0))),
         ("global div.", k::GLOBAL_DIVERSITY, AxisKind::Higher(None)),
         ("local div.", k::LOCAL_DIVERSITY, AxisKind::Higher(None)),
         ("inter div.", k::INTER_DIVERSITY, AxisKind::Higher(None)),
-        ("intra div. diff ↓", k::INTRA_DIVERSITY_DIFF, AxisKind::Lower),
+        (
+            "intra div. diff ↓",
+            k::INTRA_DIVERSITY_DIFF,
+            AxisKind::Lower,
+        ),
         ("smoothness ↓", k::SMOOTHNESS_DIFF, AxisKind::Lower),
         ("foot skate ↓", k::FOOT_SKATE, AxisKind::Lower),
         ("nearest frame ↓", k::NEAREST_FRAME, AxisKind::Lower),
-        ("scaled coverage", k::SCALED_COVERAGE, AxisKind::Higher(Some(100.0))),
+        (
+            "scaled coverage",
+            k::SCALED_COVERAGE,
+            AxisKind::Higher(Some(100.0)),
+        ),
         ("periodicity", k::PERIODICITY, AxisKind::Higher(Some(1.0))),
         ("range ratio ≈1", k::RANGE_RATIO, AxisKind::Ratio),
         ("jitter ratio ≈1", k::JITTER_RATIO, AxisKind::Ratio),
     ];
+    let ratio_score = |method: &str, metric: &str| -> Option<f64> {
+        let scores: Vec<f64> = rows
+            .iter()
+            .filter(|r| r.method == method)
+            .filter_map(|r| r.report.get(metric))
+            .map(|s| {
+                if s.mean > 0.0 {
+                    s.mean.min(1.0 / s.mean)
+                } else {
+                    0.0
+                }
+            })
+            .collect();
+        (!scores.is_empty()).then(|| scores.iter().sum::<f64>() / scores.len() as f64)
+    };
     spec.iter()
-        .map(|&(label, metric, kind)| Axis {
-            label: label.into(),
-            kind,
-            values: avgs.iter().map(|a| a.mean(metric)).collect(),
+        .map(|&(label, metric, kind)| match kind {
+            AxisKind::Ratio => Axis {
+                label: label.into(),
+                kind: AxisKind::Higher(Some(1.0)),
+                values: avgs
+                    .iter()
+                    .map(|a| ratio_score(&a.method, metric))
+                    .collect(),
+            },
+            _ => Axis {
+                label: label.into(),
+                kind,
+                values: avgs.iter().map(|a| a.mean(metric)).collect(),
+            },
         })
         .collect()
 }
 
 /// The Markdown report.
-fn markdown(m: &Manifest, command: &str, rows: &[Row], avgs: &[tables::Average], notes: &[String]) -> String {
+fn markdown(
+    m: &Manifest,
+    command: &str,
+    rows: &[Row],
+    avgs: &[tables::Average],
+    notes: &[String],
+) -> String {
     let mut out = String::new();
     let _ = writeln!(out, "# Benchmark `{}`\n", m.name);
     if !m.description.is_empty() {
@@ -361,7 +436,10 @@ fn markdown(m: &Manifest, command: &str, rows: &[Row], avgs: &[tables::Average],
     let _ = writeln!(out, "## Averaged over clips (mean ± std across clips)\n");
     out.push_str(&tables::averaged_markdown(avgs));
     if let Some(hm) = tables::harmonic_markdown(avgs) {
-        let _ = writeln!(out, "\n## Harmonic mean of the paper's five quality metrics\n");
+        let _ = writeln!(
+            out,
+            "\n## Harmonic mean of the paper's five quality metrics\n"
+        );
         out.push_str(&hm);
     }
     let _ = writeln!(out, "\n## Per clip (mean ± std over samples)\n");
@@ -377,8 +455,8 @@ fn markdown(m: &Manifest, command: &str, rows: &[Row], avgs: &[tables::Average],
     let _ = writeln!(
         out,
         "- Sampling time is wall time per second of generated motion (all samples, one batch); \
-         peak memory is the process's VmHWM during that clip × method (training included when \
-         it trained)."
+         peak memory is the process's VmHWM during that clip × method, training included (a \
+         cached model reports the peak its training run recorded)."
     );
     for n in notes {
         let _ = writeln!(out, "- {n}");
@@ -415,8 +493,14 @@ pub fn run(args: BenchRunArgs) -> Result<()> {
         m = m.quick()?;
     }
     let paths = PathResolver::new(&args.manifest);
-    let out_dir = args.out.clone().unwrap_or_else(|| paths.base().join("results"));
-    let cache_dir = args.cache.clone().unwrap_or_else(|| paths.base().join("cache"));
+    let out_dir = args
+        .out
+        .clone()
+        .unwrap_or_else(|| paths.base().join("results"));
+    let cache_dir = args
+        .cache
+        .clone()
+        .unwrap_or_else(|| paths.base().join("cache"));
     for d in [&out_dir, &cache_dir] {
         std::fs::create_dir_all(d).with_context(|| format!("creating {}", d.display()))?;
     }
@@ -425,7 +509,16 @@ pub fn run(args: BenchRunArgs) -> Result<()> {
     let mut notes = Vec::new();
     let started = Instant::now();
     for entry in &m.clips {
-        run_clip(&m, entry, &paths, &cache_dir, !args.no_cache, &device, &mut rows, &mut notes)?;
+        run_clip(
+            &m,
+            entry,
+            &paths,
+            &cache_dir,
+            !args.no_cache,
+            &device,
+            &mut rows,
+            &mut notes,
+        )?;
     }
     let avgs = tables::averages(&rows);
     let command = format!(
@@ -437,14 +530,21 @@ pub fn run(args: BenchRunArgs) -> Result<()> {
     let methods: Vec<String> = avgs.iter().map(|a| a.method.clone()).collect();
     if let Some(w) = radar::draw(
         &radar_path,
-        &format!("{}: methods averaged over {} clip(s)", m.name, m.clips.len()),
+        &format!(
+            "{}: methods averaged over {} clip(s)",
+            m.name,
+            m.clips.len()
+        ),
         &methods,
-        &radar_axes(&avgs),
+        &radar_axes(&rows, &avgs),
     )? {
         eprintln!("warning: {w}");
         notes.push(w);
     }
-    notes.push(format!("Total bench wall time {:.1} s.", started.elapsed().as_secs_f64()));
+    notes.push(format!(
+        "Total bench wall time {:.1} s.",
+        started.elapsed().as_secs_f64()
+    ));
     let md = markdown(&m, &command, &rows, &avgs, &notes);
     let write = |ext: &str, text: String| -> Result<PathBuf> {
         let p = out_dir.join(format!("{}.{ext}", m.name));

@@ -17,10 +17,20 @@ pub fn run(args: ComposeArgs) -> Result<()> {
         bail!("--count: expected at least 1");
     }
     if args.joints.is_none() && args.keep.is_none() && !args.trajectory {
-        bail!("compose: give --joints, --keep and/or --trajectory to say what follows the reference");
+        bail!(
+            "compose: give --joints, --keep and/or --trajectory to say what follows the reference"
+        );
     }
-    let joints_spec = args.joints.as_deref().map(str::parse::<JointSelection>).transpose()?;
-    let keep_spec = args.keep.as_deref().map(str::parse::<FrameRanges>).transpose()?;
+    let joints_spec = args
+        .joints
+        .as_deref()
+        .map(str::parse::<JointSelection>)
+        .transpose()?;
+    let keep_spec = args
+        .keep
+        .as_deref()
+        .map(str::parse::<FrameRanges>)
+        .transpose()?;
     let session = open(&args.model, &args.output, &args.sample)?;
     let rep = &session.generator.meta().representation;
     let joints = match &joints_spec {
@@ -39,7 +49,19 @@ pub fn run(args: ComposeArgs) -> Result<()> {
     };
     let names = joint_names(&session.generator, &comp.joints);
     if !names.is_empty() {
-        eprintln!("following the reference: {}", names.join(", "));
+        // Long selections (fingers) are summarized.
+        let shown: Vec<&str> = names.iter().take(8).map(String::as_str).collect();
+        let more = names.len().saturating_sub(shown.len());
+        let tail = if more > 0 {
+            format!(" and {more} more")
+        } else {
+            String::new()
+        };
+        eprintln!(
+            "following the reference: {} joint(s): {}{tail}",
+            names.len(),
+            shown.join(", ")
+        );
     }
     let sampling = Sampling {
         count: args.count,

@@ -55,7 +55,9 @@ pub fn run(args: CrowdArgs) -> Result<()> {
     })?;
     bar.finish_and_clear();
     let seconds = started.elapsed().as_secs_f64();
-    let names: Vec<String> = (0..members.len()).map(|i| format!("member_{i:02}")).collect();
+    let names: Vec<String> = (0..members.len())
+        .map(|i| format!("member_{i:02}"))
+        .collect();
     let paths = match session.format {
         Format::Bvh => {
             std::fs::create_dir_all(&args.output)

@@ -25,10 +25,12 @@ use rayon::prelude::*;
 use scoring::ScoredMotion;
 use sinmdm::model::sampler::SamplerKind;
 use sinmdm::motion::bvh::{self, ReadOptions};
-use sinmdm::motion::metrics::{EvalOptions, EvalReport, FidelityThresholds, FidelityVerdict, evaluate};
+use sinmdm::motion::metrics::{
+    EvalOptions, EvalReport, FidelityThresholds, FidelityVerdict, evaluate,
+};
 use sinmdm::motion::representation::{self, EncodeOptions, RepresentationMeta};
 use sinmdm::motion::resample;
-use sinmdm::motion::units::{self, ConvertOptions, Conversion, TrimStart};
+use sinmdm::motion::units::{self, Conversion, ConvertOptions, TrimStart};
 use sinmdm::{GenerateOptions, Generator, features_from_model, source_hash};
 use std::path::{Path, PathBuf};
 
@@ -47,9 +49,9 @@ pub(crate) fn parse_length(text: &str, gt_frames: usize, fps: f64) -> Result<usi
             .with_context(|| format!("--length: '{text}' is not a duration like 12s"))?;
         (s * fps).floor()
     } else {
-        t.parse::<usize>()
-            .with_context(|| format!("--length: expected 2x, a number of frames or 12s, found '{text}'"))?
-            as f64
+        t.parse::<usize>().with_context(|| {
+            format!("--length: expected 2x, a number of frames or 12s, found '{text}'")
+        })? as f64
     };
     if !(frames.is_finite() && frames >= 1.0) {
         bail!("--length {text} gives {frames} frames");
@@ -136,9 +138,14 @@ pub(crate) fn model_gt(generator: &Generator, gt: &Path) -> Result<(ScoredMotion
         ));
     }
     let (motion, _) = bvh::read_file(gt, &ReadOptions::default())?;
-    scoring::check_same_skeleton(&meta.representation.skeleton, &motion.skeleton, &gt.display().to_string())?;
+    scoring::check_same_skeleton(
+        &meta.representation.skeleton,
+        &motion.skeleton,
+        &gt.display().to_string(),
+    )?;
     let opts = convert_options_of(&meta.conversion, meta.conversion.trimmed_frames);
-    let (clip, _, _) = units::to_clip(&motion, &opts).with_context(|| format!("converting {}", gt.display()))?;
+    let (clip, _, _) =
+        units::to_clip(&motion, &opts).with_context(|| format!("converting {}", gt.display()))?;
     let (clip, _) = resample::resample(&clip, meta.resample.target_fps)?;
     if clip.frame_count() != meta.frames {
         warnings.push(format!(
@@ -147,7 +154,10 @@ pub(crate) fn model_gt(generator: &Generator, gt: &Path) -> Result<(ScoredMotion
             meta.frames
         ));
     }
-    Ok((ScoredMotion::from_clip(&clip, &meta.representation)?, warnings))
+    Ok((
+        ScoredMotion::from_clip(&clip, &meta.representation)?,
+        warnings,
+    ))
 }
 
 /// Draws `count` samples of `frames` frames and decodes their FK positions.
@@ -213,7 +223,12 @@ pub(crate) fn bvh_reference(
     ))
 }
 
-fn eval_model(args: &EvalArgs, model: &Path, gt_path: &Path, opts: &EvalOptions) -> Result<EvalReport> {
+fn eval_model(
+    args: &EvalArgs,
+    model: &Path,
+    gt_path: &Path,
+    opts: &EvalOptions,
+) -> Result<EvalReport> {
     let device = device_of(args.device)?;
     let generator =
         Generator::load(model, &device).with_context(|| format!("loading {}", model.display()))?;
@@ -227,26 +242,43 @@ fn eval_model(args: &EvalArgs, model: &Path, gt_path: &Path, opts: &EvalOptions)
         ProgressStyle::with_template("sampling {bar:30} {pos}/{len} steps [{elapsed_precise}]")
             .unwrap_or_else(|_| ProgressStyle::default_bar()),
     );
-    let samples = model_samples(&generator, frames, count, args.seed, sampler, &mut |d, t| {
-        bar.set_length(t as u64);
-        bar.set_position(d as u64);
-    })?;
+    let samples = model_samples(
+        &generator,
+        frames,
+        count,
+        args.seed,
+        sampler,
+        &mut |d, t| {
+            bar.set_length(t as u64);
+            bar.set_position(d as u64);
+        },
+    )?;
     bar.finish_and_clear();
     let meta = &generator.meta().representation;
     let mut report = scoring::score(&gt, &samples, meta, opts)?;
     report.set_info("sampler", format!("{sampler:?}"));
-    report.set_info("sources", serde_json::json!({
-        "model": model.display().to_string(),
-        "gt": gt_path.display().to_string(),
-    }));
+    report.set_info(
+        "sources",
+        serde_json::json!({
+            "model": model.display().to_string(),
+            "gt": gt_path.display().to_string(),
+        }),
+    );
     Ok(report)
 }
 
 fn eval_files(args: &EvalArgs, gt_path: &Path, opts: &EvalOptions) -> Result<EvalReport> {
     let fps = parse_fps(&args.fps)?;
-    let (reference, warnings) =
-        bvh_reference(gt_path, &args.clip_args, fps, &args.contact_joints, args.contact_speed)?;
-    warnings.iter().for_each(|w| eprintln!("warning: {}: {w}", gt_path.display()));
+    let (reference, warnings) = bvh_reference(
+        gt_path,
+        &args.clip_args,
+        fps,
+        &args.contact_joints,
+        args.contact_speed,
+    )?;
+    warnings
+        .iter()
+        .for_each(|w| eprintln!("warning: {}: {w}", gt_path.display()));
     for p in &args.inputs {
         if !p.exists() {
             bail!("{}: no such file", p.display());
@@ -263,10 +295,13 @@ fn eval_files(args: &EvalArgs, gt_path: &Path, opts: &EvalOptions) -> Result<Eva
         &|w| eprintln!("warning: {w}"),
     )?;
     let mut report = scoring::score(&reference.gt, &samples, &reference.meta, opts)?;
-    report.set_info("sources", serde_json::json!({
-        "gt": gt_path.display().to_string(),
-        "samples": args.inputs.iter().map(|p| p.display().to_string()).collect::<Vec<_>>(),
-    }));
+    report.set_info(
+        "sources",
+        serde_json::json!({
+            "gt": gt_path.display().to_string(),
+            "samples": args.inputs.iter().map(|p| p.display().to_string()).collect::<Vec<_>>(),
+        }),
+    );
     Ok(report)
 }
 
@@ -293,17 +328,25 @@ fn eval_features(args: &EvalArgs, opts: &EvalOptions) -> Result<EvalReport> {
         contact_channels: args.contact_channels.clone(),
         ..opts.clone()
     };
-    let mut report = evaluate(&gt, &samples, &opts)
-        .with_context(|| format!("scoring {} sample(s) against {}", samples.len(), gt_path.display()))?;
+    let mut report = evaluate(&gt, &samples, &opts).with_context(|| {
+        format!(
+            "scoring {} sample(s) against {}",
+            samples.len(),
+            gt_path.display()
+        )
+    })?;
     report.add_note("smoothness_diff and foot_skate left out: raw features carry no skeleton");
     report.set_info(
         "feature_slice",
         format!("[0, {}) of {}", gt.dim(), gt.dim() + args.drop_last),
     );
-    report.set_info("sources", serde_json::json!({
-        "gt": gt_path.display().to_string(),
-        "samples": sample_paths.iter().map(|p| p.display().to_string()).collect::<Vec<_>>(),
-    }));
+    report.set_info(
+        "sources",
+        serde_json::json!({
+            "gt": gt_path.display().to_string(),
+            "samples": sample_paths.iter().map(|p| p.display().to_string()).collect::<Vec<_>>(),
+        }),
+    );
     Ok(report)
 }
 
@@ -358,7 +401,9 @@ pub fn run(args: EvalArgs) -> Result<()> {
         eval_features(&args, &opts)?
     } else {
         let Some(gt) = &args.gt else {
-            bail!("give the ground truth: `--gt CLIP.bvh` with a model or BVH samples, or `--features GT SAMPLES`");
+            bail!(
+                "give the ground truth: `--gt CLIP.bvh` with a model or BVH samples, or `--features GT SAMPLES`"
+            );
         };
         let is_bvh = |p: &PathBuf| {
             p.extension()
@@ -366,7 +411,10 @@ pub fn run(args: EvalArgs) -> Result<()> {
                 .is_some_and(|e| e.eq_ignore_ascii_case("bvh"))
         };
         match &args.inputs[..] {
-            [] => bail!("give a model file or BVH sample files to score against {}", gt.display()),
+            [] => bail!(
+                "give a model file or BVH sample files to score against {}",
+                gt.display()
+            ),
             [model] if !is_bvh(model) => eval_model(&args, model, gt, &opts)?,
             inputs if inputs.iter().all(is_bvh) => eval_files(&args, gt, &opts)?,
             _ => bail!("give either one model file or only .bvh sample files"),

@@ -15,8 +15,16 @@ pub fn run(args: ExpandArgs) -> Result<()> {
     if args.count == 0 {
         bail!("--count: expected at least 1");
     }
-    let before = args.before.as_deref().map(str::parse::<Length>).transpose()?;
-    let after = args.after.as_deref().map(str::parse::<Length>).transpose()?;
+    let before = args
+        .before
+        .as_deref()
+        .map(str::parse::<Length>)
+        .transpose()?;
+    let after = args
+        .after
+        .as_deref()
+        .map(str::parse::<Length>)
+        .transpose()?;
     let session = open(&args.model, &args.output, &args.sample)?;
     let fps = session.generator.fps();
     let reference = load_reference(&session.generator, &args.reference, &args.clip_args)?;

@@ -31,13 +31,24 @@ struct FkDump {
     end_site_positions: Vec<Vec<[f64; 3]>>,
 }
 
-fn dump(file: &Path, format: &'static str, space: &'static str, clip: &Clip, height: f64) -> FkDump {
+fn dump(
+    file: &Path,
+    format: &'static str,
+    space: &'static str,
+    clip: &Clip,
+    height: f64,
+) -> FkDump {
     let skel = &clip.skeleton;
     let (mut positions, mut ends) = (vec![], vec![]);
     for pose in &clip.poses {
         let w = fk::world_pose(skel, pose);
         positions.push(w.positions.iter().map(|p| p.to_array()).collect());
-        ends.push(fk::end_site_positions(skel, &w).iter().map(|p| p.to_array()).collect());
+        ends.push(
+            fk::end_site_positions(skel, &w)
+                .iter()
+                .map(|p| p.to_array())
+                .collect(),
+        );
     }
     FkDump {
         file: file.display().to_string(),
@@ -63,7 +74,10 @@ fn dump(file: &Path, format: &'static str, space: &'static str, clip: &Clip, hei
 /// Writes the FK JSON of `file` (BVH or glTF) to `out`.
 pub fn write(file: &Path, clip_args: &ClipArgs, out: &Path) -> Result<()> {
     let is_gltf = matches!(
-        file.extension().and_then(|e| e.to_str()).map(str::to_ascii_lowercase).as_deref(),
+        file.extension()
+            .and_then(|e| e.to_str())
+            .map(str::to_ascii_lowercase)
+            .as_deref(),
         Some("glb" | "gltf")
     );
     let d = if is_gltf {
@@ -83,7 +97,13 @@ pub fn write(file: &Path, clip_args: &ClipArgs, out: &Path) -> Result<()> {
             poses,
             frame_time: m.frame_time,
         };
-        dump(file, "bvh", "file", &raw, loaded.conversion.height_file_units)
+        dump(
+            file,
+            "bvh",
+            "file",
+            &raw,
+            loaded.conversion.height_file_units,
+        )
     };
     let text = serde_json::to_string(&d)?;
     std::fs::write(out, text + "\n").with_context(|| format!("writing {}", out.display()))?;

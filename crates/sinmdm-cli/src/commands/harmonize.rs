@@ -18,8 +18,16 @@ pub fn run(args: HarmonizeArgs) -> Result<()> {
     if args.count == 0 {
         bail!("--count: expected at least 1");
     }
-    let joints_spec = args.joints.as_deref().map(str::parse::<JointSelection>).transpose()?;
-    let keep_spec = args.keep.as_deref().map(str::parse::<FrameRanges>).transpose()?;
+    let joints_spec = args
+        .joints
+        .as_deref()
+        .map(str::parse::<JointSelection>)
+        .transpose()?;
+    let keep_spec = args
+        .keep
+        .as_deref()
+        .map(str::parse::<FrameRanges>)
+        .transpose()?;
     let session = open(&args.style, &args.output, &args.sample)?;
     let rep = &session.generator.meta().representation;
     let joints = match &joints_spec {
@@ -31,7 +39,7 @@ pub fn run(args: HarmonizeArgs) -> Result<()> {
         Some(spec) => content.model_ranges(spec)?,
         None => vec![],
     };
-    let region = (joints_spec.is_some() || keep_spec.is_some()).then(|| Composition {
+    let region = (joints_spec.is_some() || keep_spec.is_some()).then_some(Composition {
         joints,
         trajectory: false,
         frames,

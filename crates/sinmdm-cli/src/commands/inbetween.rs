@@ -14,7 +14,11 @@ pub fn run(args: InbetweenArgs) -> Result<()> {
     if args.count == 0 {
         bail!("--count: expected at least 1");
     }
-    let keep_spec = args.keep.as_deref().map(str::parse::<FrameRanges>).transpose()?;
+    let keep_spec = args
+        .keep
+        .as_deref()
+        .map(str::parse::<FrameRanges>)
+        .transpose()?;
     let session = open(&args.model, &args.output, &args.sample)?;
     let reference = load_reference(&session.generator, &args.reference, &args.clip_args)?;
     let keep = match &keep_spec {

@@ -118,7 +118,16 @@ pub fn finish(
     sampling_seconds: f64,
 ) -> Result<Vec<PathBuf>> {
     let paths = write_clips(&session.generator, clips, output, session.format)?;
-    report(session, command, model, clips, output, &paths, parameters, sampling_seconds)?;
+    report(
+        session,
+        command,
+        model,
+        clips,
+        output,
+        &paths,
+        parameters,
+        sampling_seconds,
+    )?;
     Ok(paths)
 }
 

@@ -5,9 +5,9 @@
 use crate::args::{ClipArgs, RenderArgs};
 use crate::clip;
 use anyhow::{Context, Result, bail};
-use sinmdm_motion::gltf_import;
-use sinmdm_motion::render::{self, Figure, RenderOptions, View};
 use sinmdm_motion::Clip;
+use sinmdm_motion::gltf_import;
+use sinmdm_motion::render::{self, CameraMode, Figure, RenderOptions, View};
 use std::path::{Path, PathBuf};
 
 /// Contact-sheet frames when a PNG is asked for without `--frames`.
@@ -16,7 +16,10 @@ const DEFAULT_SHEET_FRAMES: usize = 8;
 /// Whether a path names a glTF file.
 fn is_gltf(path: &Path) -> bool {
     matches!(
-        path.extension().and_then(|e| e.to_str()).map(str::to_ascii_lowercase).as_deref(),
+        path.extension()
+            .and_then(|e| e.to_str())
+            .map(str::to_ascii_lowercase)
+            .as_deref(),
         Some("glb" | "gltf")
     )
 }
@@ -41,12 +44,13 @@ pub fn load_any(path: &Path, clip_args: &ClipArgs, animation: Option<usize>) -> 
 
 /// The view the flags ask for; `None` lets the renderer choose.
 fn view_of(args: &RenderArgs, first: &Clip) -> Result<Option<View>> {
-    let named = match args.view.as_str() {
-        "auto" => None,
-        s => Some(View::named(s).with_context(|| {
-            format!("--view: expected auto, front, side or top, found '{s}'")
-        })?),
-    };
+    let named =
+        match args.view.as_str() {
+            "auto" => None,
+            s => Some(View::named(s).with_context(|| {
+                format!("--view: expected auto, front, side or top, found '{s}'")
+            })?),
+        };
     for (flag, v) in [("--azimuth", args.azimuth), ("--elevation", args.elevation)] {
         if v.is_some_and(|v| !v.is_finite()) {
             bail!("{flag}: expected a number of degrees");
@@ -60,7 +64,14 @@ fn view_of(args: &RenderArgs, first: &Clip) -> Result<Option<View>> {
     if args.azimuth.is_none() && args.elevation.is_none() {
         return Ok(named);
     }
-    let base = named.unwrap_or_else(|| Figure::new(first, None, sinmdm_motion::contacts::DEFAULT_CONTACT_SPEED_MPS).auto_view());
+    let base = named.unwrap_or_else(|| {
+        Figure::new(
+            first,
+            None,
+            sinmdm_motion::contacts::DEFAULT_CONTACT_SPEED_MPS,
+        )
+        .auto_view()
+    });
     Ok(Some(View {
         azimuth_deg: args.azimuth.unwrap_or(base.azimuth_deg),
         elevation_deg: args.elevation.unwrap_or(base.elevation_deg),
@@ -79,8 +90,15 @@ pub fn run(args: RenderArgs) -> Result<()> {
     for c in &args.compare {
         clips.push(load_any(c, &args.clip_args, args.animation)?);
     }
+    let camera = match args.camera.as_str() {
+        "auto" => CameraMode::Auto,
+        "fixed" => CameraMode::Fixed,
+        "follow" => CameraMode::Follow,
+        s => bail!("--camera: expected auto, fixed or follow, found '{s}'"),
+    };
     let opts = RenderOptions {
         view: view_of(&args, &clips[0])?,
+        camera,
         width: args.width,
         height: args.height,
         fps: args.fps,
@@ -103,14 +121,21 @@ pub fn run(args: RenderArgs) -> Result<()> {
             if args.fps.is_some() {
                 bail!("--fps applies to GIF animations, not to a .png contact sheet");
             }
-            render::write_sheet(&args.output, &refs, args.frames.unwrap_or(DEFAULT_SHEET_FRAMES), &opts)?;
+            render::write_sheet(
+                &args.output,
+                &refs,
+                args.frames.unwrap_or(DEFAULT_SHEET_FRAMES),
+                &opts,
+            )?;
         }
         _ => bail!(
             "{}: expected a .gif (animation) or .png (contact sheet) output",
             args.output.display()
         ),
     }
-    let size = std::fs::metadata(&args.output).map(|m| m.len()).unwrap_or(0);
+    let size = std::fs::metadata(&args.output)
+        .map(|m| m.len())
+        .unwrap_or(0);
     eprintln!(
         "wrote {} ({} clip(s), {:.0} KiB)",
         args.output.display(),

@@ -3,11 +3,16 @@
 //! code produced −0.22 … 1.21) generates values no foot can have.
 //!
 //! Conventions: `channels` index the columns of the given features (e.g. the label slot of
-//! each contact 6-vector); values exactly 0 or 1 are valid. No channels → 0.
+//! each contact 6-vector); values within [`TOLERANCE`] of [0, 1] are valid, because a regressed
+//! label always carries a little noise and only a clear overshoot is a physical error.
+//! No channels → 0.
 
 use super::{Features, MetricsError, Result};
 
-/// Fraction of `sample[t, c]`, `c ∈ channels`, outside [0, 1].
+/// How far outside [0, 1] a contact value may lie and still count as valid.
+pub const TOLERANCE: f32 = 0.05;
+
+/// Fraction of `sample[t, c]`, `c ∈ channels`, outside [−TOLERANCE, 1 + TOLERANCE].
 pub fn contact_invalid_fraction(sample: &Features, channels: &[usize]) -> Result<f64> {
     if let Some(&c) = channels.iter().find(|&&c| c >= sample.dim()) {
         return Err(MetricsError::IndexOutOfRange {
@@ -24,7 +29,7 @@ pub fn contact_invalid_fraction(sample: &Features, channels: &[usize]) -> Result
         .map(|row| {
             channels
                 .iter()
-                .filter(|&&c| !(0.0..=1.0).contains(&row[c]))
+                .filter(|&&c| !(-TOLERANCE..=1.0 + TOLERANCE).contains(&row[c]))
                 .count()
         })
         .sum::<usize>();

@@ -151,7 +151,10 @@ impl Camera {
     /// The pixel of a world point.
     pub fn project(&self, p: DVec3) -> DVec2 {
         let v = self.to_view(p) - self.focus;
-        DVec2::new(self.pixel.x + self.scale * v.x, self.pixel.y - self.scale * v.y)
+        DVec2::new(
+            self.pixel.x + self.scale * v.x,
+            self.pixel.y - self.scale * v.y,
+        )
     }
 
     /// The camera's forward axis (into the scene).

@@ -36,7 +36,9 @@ pub const SHADOW: Rgb = [214, 213, 209];
 pub const BAR: Rgb = [150, 150, 150];
 
 /// Colours drawn over others (anti-aliased edges blend them with a [`PAPERS`] colour).
-pub const INKS: [Rgb; 9] = [CENTER, LEFT, RIGHT, CONTACT, OUTLINE, GRID, SHADOW, BAR, HEAD];
+pub const INKS: [Rgb; 9] = [
+    CENTER, LEFT, RIGHT, CONTACT, OUTLINE, GRID, SHADOW, BAR, HEAD,
+];
 /// Colours drawn under others.
 pub const PAPERS: [Rgb; 4] = [BACKGROUND, GRID, SHADOW, HEAD];
 
@@ -77,7 +79,12 @@ pub fn grid_spacing(target: f64) -> f64 {
 /// Ground area `(x_min, x_max, z_min, z_max)` of a figure: its footprint over all frames with a
 /// border of one body height, snapped to the grid spacing.
 pub fn ground_area(fig: &Figure, spacing: f64) -> (f64, f64, f64, f64) {
-    let (mut x0, mut x1, mut z0, mut z1) = (f64::INFINITY, f64::NEG_INFINITY, f64::INFINITY, f64::NEG_INFINITY);
+    let (mut x0, mut x1, mut z0, mut z1) = (
+        f64::INFINITY,
+        f64::NEG_INFINITY,
+        f64::INFINITY,
+        f64::NEG_INFINITY,
+    );
     for p in fig.points.iter().flatten() {
         x0 = x0.min(p.x);
         x1 = x1.max(p.x);
@@ -90,7 +97,12 @@ pub fn ground_area(fig: &Figure, spacing: f64) -> (f64, f64, f64, f64) {
     let b = fig.height;
     let snap_down = |v: f64| (v / spacing).floor() * spacing;
     let snap_up = |v: f64| (v / spacing).ceil() * spacing;
-    (snap_down(x0 - b), snap_up(x1 + b), snap_down(z0 - b), snap_up(z1 + b))
+    (
+        snap_down(x0 - b),
+        snap_up(x1 + b),
+        snap_down(z0 - b),
+        snap_up(z1 + b),
+    )
 }
 
 /// Sizes of one panel's strokes, pixels.
@@ -118,7 +130,12 @@ impl Strokes {
 
 /// Draws frame `f` of `fig` seen by `cam` onto `pm`; `progress` (0 to 1) fills the time bar.
 pub fn draw_frame(pm: &mut Pixmap, fig: &Figure, f: usize, cam: &Camera, progress: f64) {
-    pm.fill(Color::from_rgba8(BACKGROUND[0], BACKGROUND[1], BACKGROUND[2], 255));
+    pm.fill(Color::from_rgba8(
+        BACKGROUND[0],
+        BACKGROUND[1],
+        BACKGROUND[2],
+        255,
+    ));
     let strokes = Strokes::for_height(cam.scale * fig.height);
     let id = Transform::identity();
     let pts = &fig.points[f];
@@ -135,13 +152,19 @@ pub fn draw_frame(pm: &mut Pixmap, fig: &Figure, f: usize, cam: &Camera, progres
     let lines_z = ((z1 - z0) / spacing).round() as i64;
     for i in 0..=lines_x {
         let x = x0 + i as f64 * spacing;
-        let (a, b) = (px(DVec3::new(x, fig.floor, z0)), px(DVec3::new(x, fig.floor, z1)));
+        let (a, b) = (
+            px(DVec3::new(x, fig.floor, z0)),
+            px(DVec3::new(x, fig.floor, z1)),
+        );
         pb.move_to(a.0, a.1);
         pb.line_to(b.0, b.1);
     }
     for i in 0..=lines_z {
         let z = z0 + i as f64 * spacing;
-        let (a, b) = (px(DVec3::new(x0, fig.floor, z)), px(DVec3::new(x1, fig.floor, z)));
+        let (a, b) = (
+            px(DVec3::new(x0, fig.floor, z)),
+            px(DVec3::new(x1, fig.floor, z)),
+        );
         pb.move_to(a.0, a.1);
         pb.line_to(b.0, b.1);
     }
@@ -176,7 +199,13 @@ pub fn draw_frame(pm: &mut Pixmap, fig: &Figure, f: usize, cam: &Camera, progres
         // Nudged so that a zero-length bone still draws its round cap.
         pb.line_to(b.0 + 1e-3, b.1);
         if let Some(path) = pb.finish() {
-            pm.stroke_path(&path, &paint(side_color(bone.side)), &stroke(strokes.bone), id, None);
+            pm.stroke_path(
+                &path,
+                &paint(side_color(bone.side)),
+                &stroke(strokes.bone),
+                id,
+                None,
+            );
         }
     }
 
@@ -186,7 +215,13 @@ pub fn draw_frame(pm: &mut Pixmap, fig: &Figure, f: usize, cam: &Camera, progres
     for j in dots {
         let (x, y) = px(pts[j]);
         if let Some(path) = PathBuilder::from_circle(x, y, strokes.dot) {
-            pm.fill_path(&path, &paint(side_color(fig.sides[j])), FillRule::Winding, id, None);
+            pm.fill_path(
+                &path,
+                &paint(side_color(fig.sides[j])),
+                FillRule::Winding,
+                id,
+                None,
+            );
         }
     }
 

@@ -35,9 +35,9 @@ impl Side {
             return Side::Right;
         }
         for (side, c) in [(Side::Left, 'l'), (Side::Right, 'r')] {
-            let suffixed = [".", "_", "-", " "]
-                .iter()
-                .any(|sep| lower.ends_with(&format!("{sep}{c}")) || lower.contains(&format!("{sep}{c}.")));
+            let suffixed = [".", "_", "-", " "].iter().any(|sep| {
+                lower.ends_with(&format!("{sep}{c}")) || lower.contains(&format!("{sep}{c}."))
+            });
             let prefixed = [".", "_", "-", " "]
                 .iter()
                 .any(|sep| lower.starts_with(&format!("{c}{sep}")));
@@ -111,7 +111,11 @@ impl Figure {
             p.extend(fk::end_site_positions(skeleton, &world));
             points.push(p);
         }
-        let mut sides: Vec<Side> = skeleton.joints().iter().map(|j| Side::of_name(&j.name)).collect();
+        let mut sides: Vec<Side> = skeleton
+            .joints()
+            .iter()
+            .map(|j| Side::of_name(&j.name))
+            .collect();
         let mut bones = Vec::new();
         let mut first_end = vec![None; n];
         let mut next = n;
@@ -150,7 +154,11 @@ impl Figure {
             None => contacts::default_contact_joints(clip),
         };
         let joint_positions: Vec<Vec<DVec3>> = points.iter().map(|p| p[..n].to_vec()).collect();
-        let labels = contacts::labels(&joint_positions, &contacts, contact_speed_mps * clip.frame_time);
+        let labels = contacts::labels(
+            &joint_positions,
+            &contacts,
+            contact_speed_mps * clip.frame_time,
+        );
         let in_contact = labels
             .iter()
             .map(|row| row.iter().map(|&v| v > 0.5).collect())
@@ -171,7 +179,11 @@ impl Figure {
                 / points.len() as f64
         };
         let rest = crate::units::skeleton_height(skeleton);
-        let height = if mean_top - floor > 1e-6 { mean_top - floor } else { rest.max(1e-3) };
+        let height = if mean_top - floor > 1e-6 {
+            mean_top - floor
+        } else {
+            rest.max(1e-3)
+        };
         Figure {
             points,
             joints: n,
@@ -213,7 +225,11 @@ impl Figure {
     pub fn bounds(&self, camera: &Camera, follow: bool) -> Bounds2 {
         let mut b = Bounds2::empty();
         for (f, frame) in self.points.iter().enumerate() {
-            let shift = if follow { self.ground_root(f) } else { DVec3::ZERO };
+            let shift = if follow {
+                self.ground_root(f)
+            } else {
+                DVec3::ZERO
+            };
             for &p in frame {
                 b.add(camera.to_view(p - shift));
             }
@@ -226,7 +242,11 @@ impl Figure {
     /// its left and right joints), else azimuth 30°.
     pub fn auto_view(&self) -> View {
         const ELEVATION: f64 = 12.0;
-        let roots: Vec<DVec2> = self.points.iter().map(|f| DVec2::new(f[0].x, f[0].z)).collect();
+        let roots: Vec<DVec2> = self
+            .points
+            .iter()
+            .map(|f| DVec2::new(f[0].x, f[0].z))
+            .collect();
         if roots.len() >= 2 {
             let mean = roots.iter().copied().sum::<DVec2>() / roots.len() as f64;
             let (mut sxx, mut sxz, mut szz) = (0.0, 0.0, 0.0);
@@ -290,13 +310,30 @@ mod tests {
 
     #[test]
     fn sides_from_common_naming_schemes() {
-        for l in ["LeftUpLeg", "mixamorig:LeftHand", "LHipJoint", "DEF-upper_arm.L", "l_hand", "thigh_l", "toe1-1.L"] {
+        for l in [
+            "LeftUpLeg",
+            "mixamorig:LeftHand",
+            "LHipJoint",
+            "DEF-upper_arm.L",
+            "l_hand",
+            "thigh_l",
+            "toe1-1.L",
+        ] {
             assert_eq!(Side::of_name(l), Side::Left, "{l}");
         }
         for r in ["RightArm", "RHipJoint", "DEF-toe.R", "r_foot", "hand_r"] {
             assert_eq!(Side::of_name(r), Side::Right, "{r}");
         }
-        for c in ["Hips", "Spine1", "LowerBack", "Head", "DEF-hips", "Root", "neck", "Tail"] {
+        for c in [
+            "Hips",
+            "Spine1",
+            "LowerBack",
+            "Head",
+            "DEF-hips",
+            "Root",
+            "neck",
+            "Tail",
+        ] {
             assert_eq!(Side::of_name(c), Side::Center, "{c}");
         }
     }

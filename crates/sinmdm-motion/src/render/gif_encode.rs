@@ -64,7 +64,11 @@ impl Quantizer {
         if let Some(&i) = self.cache.get(&c) {
             return i;
         }
-        let d = |p: &Rgb| -> i32 { (0..3).map(|k| (i32::from(p[k]) - i32::from(c[k])).pow(2)).sum() };
+        let d = |p: &Rgb| -> i32 {
+            (0..3)
+                .map(|k| (i32::from(p[k]) - i32::from(c[k])).pow(2))
+                .sum()
+        };
         let best = self
             .colors
             .iter()
@@ -115,11 +119,13 @@ impl GifEncoder {
             u16::try_from(height).map_err(|_| invalid(format!("height {height} exceeds 65535")))?,
         );
         if !(frame_time.is_finite() && frame_time > 0.0) {
-            return Err(invalid(format!("frame time {frame_time} is not a positive number")));
+            return Err(invalid(format!(
+                "frame time {frame_time} is not a positive number"
+            )));
         }
         let quantizer = Quantizer::new();
-        let mut encoder =
-            gif::Encoder::new(Vec::new(), w, h, &quantizer.table()).map_err(|e| invalid(e.to_string()))?;
+        let mut encoder = gif::Encoder::new(Vec::new(), w, h, &quantizer.table())
+            .map_err(|e| invalid(e.to_string()))?;
         encoder
             .set_repeat(gif::Repeat::Infinite)
             .map_err(|e| invalid(e.to_string()))?;
@@ -145,7 +151,11 @@ impl GifEncoder {
     pub fn push(&mut self, rgba: &[u8]) -> Result<()> {
         let (w, h) = (usize::from(self.width), usize::from(self.height));
         if rgba.len() != 4 * w * h {
-            return Err(invalid(format!("a frame of {} bytes, expected {}", rgba.len(), 4 * w * h)));
+            return Err(invalid(format!(
+                "a frame of {} bytes, expected {}",
+                rgba.len(),
+                4 * w * h
+            )));
         }
         let indexed: Vec<u8> = rgba
             .chunks_exact(4)
@@ -175,7 +185,14 @@ impl GifEncoder {
                 continue;
             }
             let first = row.iter().zip(old).position(|(a, b)| a != b).unwrap_or(0);
-            let last = w - 1 - row.iter().rev().zip(old.iter().rev()).position(|(a, b)| a != b).unwrap_or(0);
+            let last = w
+                - 1
+                - row
+                    .iter()
+                    .rev()
+                    .zip(old.iter().rev())
+                    .position(|(a, b)| a != b)
+                    .unwrap_or(0);
             x0 = x0.min(first);
             x1 = x1.max(last);
             y0 = y0.min(y);
@@ -193,7 +210,11 @@ impl GifEncoder {
         for y in y0..=y1 {
             for x in x0..=x1 {
                 let i = y * w + x;
-                buffer.push(if indexed[i] == shown[i] { TRANSPARENT } else { indexed[i] });
+                buffer.push(if indexed[i] == shown[i] {
+                    TRANSPARENT
+                } else {
+                    indexed[i]
+                });
             }
         }
         *shown = indexed;
@@ -236,7 +257,9 @@ impl GifEncoder {
                 },
                 ..gif::Frame::default()
             };
-            self.encoder.write_frame(&frame).map_err(|e| invalid(e.to_string()))?;
+            self.encoder
+                .write_frame(&frame)
+                .map_err(|e| invalid(e.to_string()))?;
             first = false;
             if left == 0 {
                 return Ok(());
@@ -250,7 +273,9 @@ impl GifEncoder {
             return Err(invalid("no frames to encode"));
         }
         self.flush()?;
-        self.encoder.into_inner().map_err(|e| invalid(e.to_string()))
+        self.encoder
+            .into_inner()
+            .map_err(|e| invalid(e.to_string()))
     }
 }
 
@@ -263,7 +288,9 @@ mod tests {
         // 30 fps: 3.33 cs per frame → 3, 4, 3, 3, 4, 3, … summing to 100 cs per 30 frames.
         let total: u32 = (0..30).map(|k| GifEncoder::delay_cs(1.0 / 30.0, k)).sum();
         assert_eq!(total, 100);
-        let d: Vec<u32> = (0..6).map(|k| GifEncoder::delay_cs(1.0 / 30.0, k)).collect();
+        let d: Vec<u32> = (0..6)
+            .map(|k| GifEncoder::delay_cs(1.0 / 30.0, k))
+            .collect();
         assert!(d.iter().all(|&v| v == 3 || v == 4), "{d:?}");
         let total: u32 = (0..240).map(|k| GifEncoder::delay_cs(1.0 / 24.0, k)).sum();
         assert_eq!(total, 1000);
@@ -284,7 +311,11 @@ mod tests {
         let frame = |x: usize| {
             let mut v = Vec::new();
             for i in 0..(w * h) as usize {
-                let c = if i % w as usize == x { super::super::draw::LEFT } else { super::super::draw::BACKGROUND };
+                let c = if i % w as usize == x {
+                    super::super::draw::LEFT
+                } else {
+                    super::super::draw::BACKGROUND
+                };
                 v.extend([c[0], c[1], c[2], 255]);
             }
             v

@@ -200,8 +200,8 @@ impl Manifest {
     pub fn read(path: &Path) -> Result<Manifest> {
         let text =
             std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
-        let m: Manifest =
-            toml::from_str(&text).with_context(|| format!("{}: invalid manifest", path.display()))?;
+        let m: Manifest = toml::from_str(&text)
+            .with_context(|| format!("{}: invalid manifest", path.display()))?;
         if m.clips.is_empty() {
             bail!("{}: lists no [[clip]]", path.display());
         }
@@ -217,7 +217,10 @@ impl Manifest {
     /// The manifest as `--quick` runs it: the `[quick]` presets, clips, samples and steps.
     pub fn quick(mut self) -> Result<Manifest> {
         let q = self.quick.clone().with_context(|| {
-            format!("manifest '{}' has no [quick] section for --quick", self.name)
+            format!(
+                "manifest '{}' has no [quick] section for --quick",
+                self.name
+            )
         })?;
         self.presets = q.presets.clone();
         self.clips.truncate(q.clips.max(1));
@@ -315,13 +318,19 @@ fps = 24
         assert_eq!(m.clips[0].trim_start, "auto");
         let q = m.quick().unwrap();
         assert_eq!(q.presets, vec![PresetName::Tiny]);
-        assert_eq!((q.clips.len(), q.samples, q.sampler_steps), (1, 3, Some(10)));
+        assert_eq!(
+            (q.clips.len(), q.samples, q.sampler_steps),
+            (1, 3, Some(10))
+        );
         assert_eq!(q.steps.get(&PresetName::Tiny), Some(&40));
         let r = PathResolver {
             base: PathBuf::from("/m"),
             shared: Some(PathBuf::from("/s")),
         };
-        assert_eq!(r.resolve("${SHARED}/data/a.bvh").unwrap(), PathBuf::from("/s/data/a.bvh"));
+        assert_eq!(
+            r.resolve("${SHARED}/data/a.bvh").unwrap(),
+            PathBuf::from("/s/data/a.bvh")
+        );
         assert_eq!(r.resolve("b.bvh").unwrap(), PathBuf::from("/m/b.bvh"));
         let bad = TEXT.replace("fps = 24", "fps = 24\nfrobnicate = 1");
         let err = toml::from_str::<Manifest>(&bad).unwrap_err().to_string();

@@ -27,7 +27,10 @@ mod tests {
         };
         let block = vec![1u8; 64 << 20];
         let after = peak_rss_mib().unwrap();
-        println!("peak {before:.1} MiB → {after:.1} MiB (block sum {})", block.iter().map(|&b| b as usize).sum::<usize>());
+        println!(
+            "peak {before:.1} MiB → {after:.1} MiB (block sum {})",
+            block.iter().map(|&b| b as usize).sum::<usize>()
+        );
         assert!(after >= before + 60.0, "{before} → {after}");
     }
 }

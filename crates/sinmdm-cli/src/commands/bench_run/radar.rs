@@ -36,7 +36,13 @@ pub struct Axis {
 
 /// Scores in `[0, 1]` per method for one axis (0 where not measured).
 pub fn normalize(axis: &Axis) -> Vec<f64> {
-    let finite = || axis.values.iter().flatten().copied().filter(|v| v.is_finite());
+    let finite = || {
+        axis.values
+            .iter()
+            .flatten()
+            .copied()
+            .filter(|v| v.is_finite())
+    };
     let best = match axis.kind {
         AxisKind::Higher(Some(m)) => m,
         AxisKind::Higher(None) => finite().fold(f64::NEG_INFINITY, f64::max),
@@ -105,7 +111,10 @@ fn font_ready() -> bool {
 /// no font was found and the labels were left out.
 pub fn draw(path: &Path, title: &str, methods: &[String], axes: &[Axis]) -> Result<Option<String>> {
     if axes.len() < 3 {
-        return Err(anyhow!("a radar plot needs at least 3 axes, got {}", axes.len()));
+        return Err(anyhow!(
+            "a radar plot needs at least 3 axes, got {}",
+            axes.len()
+        ));
     }
     let text = font_ready();
     let (w, h) = (1000u32, 900u32);
@@ -117,53 +126,76 @@ pub fn draw(path: &Path, title: &str, methods: &[String], axes: &[Axis]) -> Resu
     let at = |i: usize, s: f64| -> (i32, i32) {
         // Axis 0 points up; clockwise.
         let a = std::f64::consts::TAU * i as f64 / n as f64 - std::f64::consts::FRAC_PI_2;
-        ((cx + s * r * a.cos()).round() as i32, (cy + s * r * a.sin()).round() as i32)
+        (
+            (cx + s * r * a.cos()).round() as i32,
+            (cy + s * r * a.sin()).round() as i32,
+        )
     };
     let grey = RGBColor(200, 200, 200);
     for ring in 1..=4 {
         let s = ring as f64 / 4.0;
         let mut pts: Vec<(i32, i32)> = (0..n).map(|i| at(i, s)).collect();
         pts.push(pts[0]);
-        root.draw(&PathElement::new(pts, grey.stroke_width(1))).map_err(err)?;
+        root.draw(&PathElement::new(pts, grey.stroke_width(1)))
+            .map_err(err)?;
     }
     for i in 0..n {
-        root.draw(&PathElement::new(vec![at(i, 0.0), at(i, 1.0)], grey.stroke_width(1)))
-            .map_err(err)?;
+        root.draw(&PathElement::new(
+            vec![at(i, 0.0), at(i, 1.0)],
+            grey.stroke_width(1),
+        ))
+        .map_err(err)?;
     }
     let scores: Vec<Vec<f64>> = axes.iter().map(normalize).collect();
     for (m, _) in methods.iter().enumerate() {
         let color = COLORS[m % COLORS.len()];
         // A floor keeps vertices apart at the centre (coincident vertices upset the fill).
         let mut pts: Vec<(i32, i32)> = (0..n).map(|i| at(i, scores[i][m].max(0.02))).collect();
-        root.draw(&Polygon::new(pts.clone(), color.mix(0.15).filled())).map_err(err)?;
+        root.draw(&Polygon::new(pts.clone(), color.mix(0.15).filled()))
+            .map_err(err)?;
         pts.push(pts[0]);
-        root.draw(&PathElement::new(pts.clone(), color.stroke_width(3))).map_err(err)?;
+        root.draw(&PathElement::new(pts.clone(), color.stroke_width(3)))
+            .map_err(err)?;
         for p in &pts[..n] {
-            root.draw(&Circle::new(*p, 4, color.filled())).map_err(err)?;
+            root.draw(&Circle::new(*p, 4, color.filled()))
+                .map_err(err)?;
         }
     }
     if text {
         let centered = Pos::new(HPos::Center, VPos::Center);
         let label_font = ("sans-serif", 17).into_font().color(&BLACK).pos(centered);
         for (i, axis) in axes.iter().enumerate() {
-            root.draw(&Text::new(axis.label.clone(), at(i, 1.17), label_font.clone()))
-                .map_err(err)?;
+            root.draw(&Text::new(
+                axis.label.clone(),
+                at(i, 1.17),
+                label_font.clone(),
+            ))
+            .map_err(err)?;
         }
-        let small = ("sans-serif", 12).into_font().color(&RGBColor(120, 120, 120));
+        let small = ("sans-serif", 12)
+            .into_font()
+            .color(&RGBColor(120, 120, 120));
         for ring in [2, 4] {
             let s = ring as f64 / 4.0;
             let (x, y) = at(0, s);
-            root.draw(&Text::new(format!("{s:.1}"), (x + 4, y - 14), small.clone()))
-                .map_err(err)?;
+            root.draw(&Text::new(
+                format!("{s:.1}"),
+                (x + 4, y - 14),
+                small.clone(),
+            ))
+            .map_err(err)?;
         }
         let title_font = ("sans-serif", 24).into_font().color(&BLACK);
-        root.draw(&Text::new(title.to_string(), (24, 18), title_font)).map_err(err)?;
+        root.draw(&Text::new(title.to_string(), (24, 18), title_font))
+            .map_err(err)?;
         let legend_font = ("sans-serif", 18).into_font().color(&BLACK);
         for (m, name) in methods.iter().enumerate() {
             let y = 70 + 30 * m as i32;
             let color = COLORS[m % COLORS.len()];
-            root.draw(&Rectangle::new([(790, y), (812, y + 18)], color.filled())).map_err(err)?;
-            root.draw(&Text::new(name.clone(), (822, y), legend_font.clone())).map_err(err)?;
+            root.draw(&Rectangle::new([(790, y), (812, y + 18)], color.filled()))
+                .map_err(err)?;
+            root.draw(&Text::new(name.clone(), (822, y), legend_font.clone()))
+                .map_err(err)?;
         }
         let note = ("sans-serif", 13).into_font().color(&RGBColor(90, 90, 90));
         root.draw(&Text::new(
@@ -174,7 +206,8 @@ pub fn draw(path: &Path, title: &str, methods: &[String], axes: &[Axis]) -> Resu
         .map_err(err)?;
     }
     root.present().map_err(err)?;
-    Ok((!text).then(|| "no TrueType font found (set SINMDM_FONT): radar drawn without labels".into()))
+    Ok((!text)
+        .then(|| "no TrueType font found (set SINMDM_FONT): radar drawn without labels".into()))
 }
 
 #[cfg(test)]
@@ -189,7 +222,10 @@ mod tests {
             values,
         };
         assert_eq!(
-            normalize(&ax(AxisKind::Higher(None), vec![Some(0.5), Some(1.0), None])),
+            normalize(&ax(
+                AxisKind::Higher(None),
+                vec![Some(0.5), Some(1.0), None]
+            )),
             vec![0.5, 1.0, 0.0]
         );
         assert_eq!(

@@ -7,8 +7,8 @@
 //! subset. Smoothness is printed ×1e5 as in the paper.
 
 use sinmdm::motion::metrics::{
-    Direction, EvalReport, FidelityThresholds, FidelityVerdict, HarmonicMeanColumn,
-    harmonic_means, metric_names as k,
+    Direction, EvalReport, FidelityThresholds, FidelityVerdict, HarmonicMeanColumn, harmonic_means,
+    metric_names as k,
 };
 use std::fmt::Write as _;
 
@@ -73,7 +73,10 @@ impl Average {
 fn mean_std(v: &[f64]) -> (f64, f64) {
     let n = v.len() as f64;
     let mean = v.iter().sum::<f64>() / n;
-    (mean, (v.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / n).sqrt())
+    (
+        mean,
+        (v.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / n).sqrt(),
+    )
 }
 
 fn mean_of(v: impl Iterator<Item = f64>) -> Option<f64> {
@@ -110,7 +113,11 @@ pub fn averages(rows: &[Row]) -> Vec<Average> {
             let metrics = names
                 .iter()
                 .filter_map(|n| {
-                    let v: Vec<f64> = mine.iter().filter_map(|r| r.report.get(n)).map(|s| s.mean).collect();
+                    let v: Vec<f64> = mine
+                        .iter()
+                        .filter_map(|r| r.report.get(n))
+                        .map(|s| s.mean)
+                        .collect();
                     (!v.is_empty()).then(|| {
                         let (a, b) = mean_std(&v);
                         (n.clone(), a, b)
@@ -164,7 +171,13 @@ fn fmt_opt(v: Option<f64>, digits: usize) -> String {
 fn header(out: &mut String, first: &[&str]) {
     let mut cols: Vec<&str> = first.to_vec();
     cols.extend(SHOWN.iter().map(|c| c.0));
-    cols.extend(["Fidelity", "Train s", "Steps", "Sample s / motion s", "Peak MiB"]);
+    cols.extend([
+        "Fidelity",
+        "Train s",
+        "Steps",
+        "Sample s / motion s",
+        "Peak MiB",
+    ]);
     let _ = writeln!(out, "| {} |", cols.join(" | "));
     let _ = writeln!(out, "|{}", "---|".repeat(cols.len()));
 }
@@ -242,7 +255,10 @@ pub fn harmonic_markdown(avgs: &[Average]) -> Option<String> {
             name: name.into(),
             direction,
             known_max,
-            scores: avgs.iter().map(|a| a.mean(name).unwrap_or(f64::NAN)).collect(),
+            scores: avgs
+                .iter()
+                .map(|a| a.mean(name).unwrap_or(f64::NAN))
+                .collect(),
         })
         .collect();
     let mut out = String::new();
@@ -287,7 +303,12 @@ pub fn csv(rows: &[Row], avgs: &[Average]) -> String {
         let _ = write!(out, "{},{}", r.clip, r.method);
         for n in &names {
             let s = r.report.get(n);
-            let _ = write!(out, ",{},{}", csv_cell(s.map(|s| s.mean)), csv_cell(s.map(|s| s.std)));
+            let _ = write!(
+                out,
+                ",{},{}",
+                csv_cell(s.map(|s| s.mean)),
+                csv_cell(s.map(|s| s.std))
+            );
         }
         let _ = writeln!(
             out,
@@ -305,7 +326,12 @@ pub fn csv(rows: &[Row], avgs: &[Average]) -> String {
         let _ = write!(out, "mean,{}", a.method);
         for n in &names {
             let m = a.metrics.iter().find(|m| &m.0 == n);
-            let _ = write!(out, ",{},{}", csv_cell(m.map(|m| m.1)), csv_cell(m.map(|m| m.2)));
+            let _ = write!(
+                out,
+                ",{},{}",
+                csv_cell(m.map(|m| m.1)),
+                csv_cell(m.map(|m| m.2))
+            );
         }
         let _ = writeln!(
             out,
@@ -329,7 +355,10 @@ mod tests {
     fn row(clip: &str, method: &str, cov: f64) -> Row {
         let mut report = EvalReport::new();
         report.insert(k::COVERAGE, MetricSummary::from_values(vec![cov, cov]));
-        report.insert(k::GLOBAL_DIVERSITY, MetricSummary::from_values(vec![0.5, 1.5]));
+        report.insert(
+            k::GLOBAL_DIVERSITY,
+            MetricSummary::from_values(vec![0.5, 1.5]),
+        );
         Row {
             clip: clip.into(),
             method: method.into(),
@@ -345,7 +374,11 @@ mod tests {
 
     #[test]
     fn averages_and_csv() {
-        let rows = vec![row("a", "m", 90.0), row("b", "m", 70.0), row("a", "g", 100.0)];
+        let rows = vec![
+            row("a", "m", 90.0),
+            row("b", "m", 70.0),
+            row("a", "g", 100.0),
+        ];
         let avgs = averages(&rows);
         assert_eq!(avgs.len(), 2);
         assert_eq!((avgs[0].method.as_str(), avgs[0].clips), ("m", 2));
@@ -355,10 +388,15 @@ mod tests {
         println!("{text}");
         let lines: Vec<&str> = text.lines().collect();
         assert_eq!(lines.len(), 1 + 3 + 2);
-        assert!(lines[0].starts_with("clip,method,coverage_mean,coverage_std,global_diversity_mean"));
+        assert!(
+            lines[0].starts_with("clip,method,coverage_mean,coverage_std,global_diversity_mean")
+        );
         assert!(lines[4].starts_with("mean,m,80,10,1,0,"), "{}", lines[4]);
         let md = per_clip_markdown(&rows);
-        assert!(md.contains("| a | m | 90.000 ± 0.000 | 1.000 ± 0.500 |"), "{md}");
+        assert!(
+            md.contains("| a | m | 90.000 ± 0.000 | 1.000 ± 0.500 |"),
+            "{md}"
+        );
         assert!(averaged_markdown(&avgs).contains("| m | 2 | 80.000 ± 10.000 |"));
     }
 }

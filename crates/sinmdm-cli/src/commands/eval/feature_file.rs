@@ -137,7 +137,8 @@ mod tests {
         let views = [
             (
                 "b_second",
-                safetensors::tensor::TensorView::new(Dtype::F32, vec![10, 4], &bytes[..160]).unwrap(),
+                safetensors::tensor::TensorView::new(Dtype::F32, vec![10, 4], &bytes[..160])
+                    .unwrap(),
             ),
             (
                 "a_first",
@@ -152,7 +153,10 @@ mod tests {
         assert_eq!((named[0].frames(), named[0].dim()), (10, 4));
         let err = format!("{:#}", read_motions(&b, Some("nope"), 0).unwrap_err());
         assert!(err.contains("no tensor named 'nope'"), "{err}");
-        let err = format!("{:#}", read_motions(&dir.join("x.npy"), None, 0).unwrap_err());
+        let err = format!(
+            "{:#}",
+            read_motions(&dir.join("x.npy"), None, 0).unwrap_err()
+        );
         assert!(err.contains("no such file"), "{err}");
         std::fs::remove_dir_all(&dir).unwrap();
     }

@@ -53,7 +53,9 @@ pub fn parse(bytes: &[u8]) -> Result<NpyArray> {
     let width = match descr {
         "<f4" | "|f4" | "=f4" | "f4" => 4,
         "<f8" | "|f8" | "=f8" | "f8" => 8,
-        d => bail!("dtype '{d}' is not supported (expected little-endian float32 '<f4' or float64 '<f8')"),
+        d => bail!(
+            "dtype '{d}' is not supported (expected little-endian float32 '<f4' or float64 '<f8')"
+        ),
     };
     if cfg!(target_endian = "big") && !descr.starts_with('<') {
         bail!("native-endian dtype '{descr}' on a big-endian host");

@@ -94,7 +94,6 @@ fn options_of(meta: &RepresentationMeta) -> EncodeOptions {
             .reduction
             .as_ref()
             .is_some_and(|r| !r.collapsed.is_empty()),
-        ..EncodeOptions::default()
     }
 }
 

@@ -1,0 +1,81 @@
+//! The network's layers applied to channels-last activations `[B, F, C]` (frames before
+//! channels), which is how the UNet runs internally: every convolution becomes a GEMM over rows
+//! of frames (see `sinmdm_kernels`). The parameters stay in Burn's standard modules and layouts
+//! (`Conv1d [out, in, k]`, `GroupNorm` γ/β), so reference import and model files do not change.
+
+use burn::nn::GroupNorm;
+use burn::nn::conv::Conv1d;
+use burn::prelude::*;
+use sinmdm_kernels::{Activation, GroupNormSpec, conv_k3, group_norm_act};
+
+/// `Conv1d` with kernel 3 and "same" padding on `x [B, F, in]` → `[B, F, out]`.
+pub(crate) fn conv3(conv: &Conv1d, x: Tensor<3>) -> Tensor<3> {
+    conv_k3(x, conv.weight.val(), bias_of(conv))
+}
+
+/// A 1×1 `Conv1d` (a per-frame linear map) on `x [B, F, in]` → `[B, F, out]`.
+pub(crate) fn conv1(conv: &Conv1d, x: Tensor<3>) -> Tensor<3> {
+    let [b, f, cin] = x.dims();
+    let [cout, _, _] = conv.weight.dims();
+    let w = conv.weight.val().reshape([cout, cin]).transpose();
+    let y = x.reshape([b * f, cin]).matmul(w) + bias_of(conv).reshape([1, cout]);
+    y.reshape([b, f, cout])
+}
+
+/// The weight matrix `[in, out]` of a 1×1 `Conv1d` (for fusing several projections in one GEMM).
+pub(crate) fn conv1_matrix(conv: &Conv1d) -> Tensor<2> {
+    let [cout, cin, _] = conv.weight.dims();
+    conv.weight.val().reshape([cout, cin]).transpose()
+}
+
+/// The bias of a conv built by this crate (always present).
+pub(crate) fn bias_of(conv: &Conv1d) -> Tensor<1> {
+    conv.bias
+        .as_ref()
+        .map(|b| b.val())
+        .expect("the network's convolutions all have a bias")
+}
+
+/// The affine `(γ, β)` of a GroupNorm built by this crate (always affine).
+pub(crate) fn affine_of(norm: &GroupNorm) -> (Tensor<1>, Tensor<1>) {
+    let gamma = norm.gamma.as_ref().map(|g| g.val());
+    let beta = norm.beta.as_ref().map(|b| b.val());
+    match (gamma, beta) {
+        (Some(g), Some(b)) => (g, b),
+        _ => unreachable!("the network's GroupNorms are all affine"),
+    }
+}
+
+fn spec(norm: &GroupNorm, activation: Activation) -> GroupNormSpec {
+    GroupNormSpec {
+        groups: norm.num_groups,
+        eps: norm.epsilon,
+        activation,
+    }
+}
+
+/// `act(GroupNorm(x))` for `x [B, F, C]`.
+pub(crate) fn norm_act(norm: &GroupNorm, x: Tensor<3>, activation: Activation) -> Tensor<3> {
+    let [b, _, c] = x.dims();
+    let (gamma, beta) = affine_of(norm);
+    let scale = gamma.reshape([1, c]).expand([b, c]);
+    let shift = beta.reshape([1, c]).expand([b, c]);
+    group_norm_act(x, scale, shift, spec(norm, activation))
+}
+
+/// `act(GroupNorm(x)·(1 + s) + t)` with per-sequence `s`, `t` `[B, C]`, folded into the norm's
+/// affine: scale `γ·(1 + s)`, shift `β·(1 + s) + t`.
+pub(crate) fn norm_scale_shift_act(
+    norm: &GroupNorm,
+    x: Tensor<3>,
+    s: Tensor<2>,
+    t: Tensor<2>,
+    activation: Activation,
+) -> Tensor<3> {
+    let [_, _, c] = x.dims();
+    let (gamma, beta) = affine_of(norm);
+    let one_plus = s + 1.0;
+    let scale = gamma.reshape([1, c]) * one_plus.clone();
+    let shift = beta.reshape([1, c]) * one_plus + t;
+    group_norm_act(x, scale, shift, spec(norm, activation))
+}
