@@ -81,6 +81,11 @@ pub fn run(args: TrainArgs) -> Result<()> {
     }
 
     let device = device_of(args.device)?;
+    if let Some(dir) = args.output.parent()
+        && !dir.as_os_str().is_empty()
+    {
+        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    }
     let ckpt = checkpoint_path(&args.output);
     let mut trainer = if args.resume {
         if !ckpt.exists() {
