@@ -3,4 +3,8 @@
 
 mod benchmarks;
 
-criterion::criterion_main!(benchmarks::unet_step::group, benchmarks::metrics::group);
+criterion::criterion_main!(
+    benchmarks::unet_step::group,
+    benchmarks::metrics::group,
+    benchmarks::stream::group
+);

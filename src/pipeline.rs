@@ -2,6 +2,7 @@
 //! and files. Everything a model needs at sampling time is stored in its file ([`MotionMeta`]),
 //! so generation never re-reads the training BVH.
 
+use serde::{Deserialize, Serialize};
 use sinmdm_model::features::{FeatureBatch, Features as ModelFeatures};
 use sinmdm_model::model_file::{ModelFile, ModelSource};
 use sinmdm_model::sampler::{self, SampleHooks, SampleOptions, SamplerKind};
@@ -12,7 +13,6 @@ use sinmdm_motion::representation::{self, EncodeOptions, LayoutKind, Representat
 use sinmdm_motion::resample::{self, ResampleReport};
 use sinmdm_motion::units::{self, Conversion};
 use sinmdm_motion::{Clip, Frames, Motion, Skeleton};
-use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 
 /// Errors of the pipeline.
@@ -29,7 +29,9 @@ pub enum Error {
     #[error(transparent)]
     Metrics(#[from] sinmdm_motion::metrics::MetricsError),
     /// A model file whose motion description cannot be read.
-    #[error("{path}: the model's motion description is unreadable ({reason}); was it written by sinmdm?")]
+    #[error(
+        "{path}: the model's motion description is unreadable ({reason}); was it written by sinmdm?"
+    )]
     Meta {
         /// the model file
         path: PathBuf,
@@ -353,11 +355,7 @@ impl Generator {
         progress: &mut dyn FnMut(usize, usize),
     ) -> Result<Vec<Clip>> {
         let batch = self.sample_features(opts, progress)?;
-        batch
-            .into_items()
-            .iter()
-            .map(|f| self.decode(f))
-            .collect()
+        batch.into_items().iter().map(|f| self.decode(f)).collect()
     }
 
     /// A clip in the source file's own form (units, axes, channel layout), for BVH writing.

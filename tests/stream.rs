@@ -80,7 +80,7 @@ fn percentile(v: &[f64], q: f64) -> f64 {
 
 /// Frames where chunk k ≥ 1 takes over: from the last frame of chunk k−1 to the end of the ramp.
 fn is_seam(t: usize, stride: usize, overlap: usize) -> bool {
-    let last_before = (t + 1) % stride == 0;
+    let last_before = (t + 1).is_multiple_of(stride);
     let taking_over = t >= stride && t % stride <= overlap;
     last_before || taking_over
 }

@@ -2,6 +2,8 @@
 
 // Shared helpers: the sinmdm binary, scratch folders, clip loading, the glTF validator.
 mod util;
+// `sinmdm train` (interrupt, resume) and `sinmdm generate` end to end.
+mod cli;
 // The applications end to end: in-betweening, expansion, composition, harmonization, crowd.
 mod apps;
 mod render;

@@ -18,40 +18,64 @@ pub struct Cli {
 #[derive(Debug, Subcommand)]
 pub enum Command {
     /// Show a clip's skeleton, channels, frames, frame rate, units, up axis and contact joints.
-    #[command(after_help = "Example:\n  sinmdm inspect data/cmu_12_01_walk.bvh\n  sinmdm inspect walk.bvh --json")]
+    #[command(
+        after_help = "Example:\n  sinmdm inspect data/cmu_12_01_walk.bvh\n  sinmdm inspect walk.bvh --json"
+    )]
     Inspect(InspectArgs),
     /// Convert a clip: BVH → BVH (resampled, rescaled, re-oriented) or BVH → glTF (.glb/.gltf).
-    #[command(after_help = "Example:\n  sinmdm convert data/cmu_12_01_walk.bvh walk.glb\n  sinmdm convert walk.bvh walk30.bvh --fps 30")]
+    #[command(
+        after_help = "Example:\n  sinmdm convert data/cmu_12_01_walk.bvh walk.glb\n  sinmdm convert walk.bvh walk30.bvh --fps 30"
+    )]
     Convert(ConvertArgs),
     /// Train a model on one clip.
-    #[command(after_help = "Example:\n  sinmdm train data/cmu_12_01_walk.bvh -o walk.model --preset fast")]
+    #[command(
+        after_help = "Example:\n  sinmdm train data/cmu_12_01_walk.bvh -o walk.model --preset fast"
+    )]
     Train(TrainArgs),
     /// Generate new motion from a trained model.
-    #[command(after_help = "Example:\n  sinmdm generate walk.model -o walk_new.bvh --seconds 10\n  sinmdm generate walk.model -o walk_new.glb --count 4")]
+    #[command(
+        after_help = "Example:\n  sinmdm generate walk.model -o walk_new.bvh --seconds 10\n  sinmdm generate walk.model -o walk_new.glb --count 4"
+    )]
     Generate(GenerateArgs),
     /// Place N different motions on a grid in ONE scene (glTF), or write them as a folder of BVH.
-    #[command(after_help = "Examples:\n  sinmdm crowd walk.model -o crowd.glb --count 16 --seconds 8\n  sinmdm crowd walk.model -o crowd --count 4 --spacing 2.5 --format bvh   # crowd/crowd_00.bvh …")]
+    #[command(
+        after_help = "Examples:\n  sinmdm crowd walk.model -o crowd.glb --count 16 --seconds 8\n  sinmdm crowd walk.model -o crowd --count 4 --spacing 2.5 --format bvh   # crowd/crowd_00.bvh …"
+    )]
     Crowd(CrowdArgs),
     /// In-betweening: keep frame ranges of a reference clip, synthesize the gaps between them.
-    #[command(after_help = "Examples:\n  sinmdm inbetween walk.model --ref walk.bvh -o inb.bvh --keep 0-1.0s,3.0s-end\n  sinmdm inbetween walk.model --ref other_walk.bvh -o inb.glb   # keeps the first and last quarter\n\nRanges are START-END with END excluded, in the reference's own frames (0-30,60-end) or in\nseconds (0-1.0s,3.0s-end); 'end' is the last frame. The output is written at the model's\nframe rate.")]
+    #[command(
+        after_help = "Examples:\n  sinmdm inbetween walk.model --ref walk.bvh -o inb.bvh --keep 0-1.0s,3.0s-end\n  sinmdm inbetween walk.model --ref other_walk.bvh -o inb.glb   # keeps the first and last quarter\n\nRanges are START-END with END excluded, in the reference's own frames (0-30,60-end) or in\nseconds (0-1.0s,3.0s-end); 'end' is the last frame. The output is written at the model's\nframe rate."
+    )]
     Inbetween(InbetweenArgs),
     /// Expansion: synthesize motion before and/or after a reference clip, keeping the clip.
-    #[command(after_help = "Examples:\n  sinmdm expand walk.model --ref walk.bvh -o longer.bvh --before 2s --after 2s\n  sinmdm expand walk.model --ref walk.bvh -o lead_in.bvh --before 45   # 45 model frames\n\nWithout --before/--after, 15% of the reference's length is added on each side.")]
+    #[command(
+        after_help = "Examples:\n  sinmdm expand walk.model --ref walk.bvh -o longer.bvh --before 2s --after 2s\n  sinmdm expand walk.model --ref walk.bvh -o lead_in.bvh --before 45   # 45 model frames\n\nWithout --before/--after, 15% of the reference's length is added on each side."
+    )]
     Expand(ExpandArgs),
     /// Spatial composition: chosen joints follow a reference clip, the model synthesizes the rest.
-    #[command(after_help = "Examples:\n  sinmdm compose walk.model --ref wave.bvh -o wave_walk.bvh --joints 'Spine*,Neck,Head,*Arm*,*Hand*'\n  sinmdm compose walk.model --ref wave.bvh -o out.bvh --joints upper-body --keep 0-0.5s\n  sinmdm compose walk.model --ref path.bvh -o out.bvh --trajectory\n\nJoints are names, globs (* and ?, case-insensitive) or the presets upper-body / lower-body\n(derived from the skeleton: the hip branches with and without contact joints).")]
+    #[command(
+        after_help = "Examples:\n  sinmdm compose walk.model --ref wave.bvh -o wave_walk.bvh --joints 'Spine*,Neck,Head,*Arm*,*Hand*'\n  sinmdm compose walk.model --ref wave.bvh -o out.bvh --joints upper-body --keep 0-0.5s\n  sinmdm compose walk.model --ref path.bvh -o out.bvh --trajectory\n\nJoints are names, globs (* and ?, case-insensitive) or the presets upper-body / lower-body\n(derived from the skeleton: the hip branches with and without contact joints)."
+    )]
     Compose(ComposeArgs),
     /// Harmonization / style transfer (ILVR): the content's coarse motion in the model's style.
-    #[command(after_help = "Examples:\n  sinmdm harmonize --style zombie.model --content walk.bvh -o zombie_walk.bvh\n  sinmdm harmonize --style walk.model --content wave.bvh -o out.bvh --joints '*Arm*' --keep 1s-3s\n\nWith neither --keep nor --joints the whole content is transferred. With them, that part of the\ncontent is pasted onto a motion of the model and the result harmonized.")]
+    #[command(
+        after_help = "Examples:\n  sinmdm harmonize --style zombie.model --content walk.bvh -o zombie_walk.bvh\n  sinmdm harmonize --style walk.model --content wave.bvh -o out.bvh --joints '*Arm*' --keep 1s-3s\n\nWith neither --keep nor --joints the whole content is transferred. With them, that part of the\ncontent is pasted onto a motion of the model and the result harmonized."
+    )]
     Harmonize(HarmonizeArgs),
     /// Draw a clip as a stick figure: an animated GIF or a PNG contact sheet.
-    #[command(after_help = "Examples:\n  sinmdm render data/cmu_12_01_walk.bvh -o walk.gif\n  sinmdm render walk.bvh -o sheet.png --frames 8\n  sinmdm render walk.bvh --compare out_00.bvh out_01.bvh -o compare.gif --view side")]
+    #[command(
+        after_help = "Examples:\n  sinmdm render data/cmu_12_01_walk.bvh -o walk.gif\n  sinmdm render walk.bvh -o sheet.png --frames 8\n  sinmdm render walk.bvh --compare out_00.bvh out_01.bvh -o compare.gif --view side"
+    )]
     Render(RenderArgs),
     /// Time one training step and one sampling step (compare with shared/bench/pytorch_step.py).
-    #[command(after_help = "Example:\n  sinmdm bench step --batch 64 --frames 128 --channels 174 --json")]
+    #[command(
+        after_help = "Example:\n  sinmdm bench step --batch 64 --frames 128 --channels 174 --json"
+    )]
     Bench(BenchArgs),
     /// Score motion against its training clip with the paper's metrics and the fidelity metrics.
-    #[command(after_help = "Examples:\n  sinmdm eval walk.model --gt data/cmu_12_01_walk.bvh --samples 20 --json\n  sinmdm eval --gt walk.bvh out_00.bvh out_01.bvh\n  sinmdm eval --gt walk.bvh genmm/s*.bvh --sample-fps 30\n  sinmdm eval --features gt.npy samples.npy")]
+    #[command(
+        after_help = "Examples:\n  sinmdm eval walk.model --gt data/cmu_12_01_walk.bvh --samples 20 --json\n  sinmdm eval --gt walk.bvh out_00.bvh out_01.bvh\n  sinmdm eval --gt walk.bvh genmm/s*.bvh --sample-fps 30\n  sinmdm eval --features gt.npy samples.npy"
+    )]
     Eval(EvalArgs),
 }
 
@@ -222,7 +246,7 @@ pub struct GenerateArgs {
     #[arg(short, long)]
     pub output: PathBuf,
     /// Length in seconds (default: the training clip's length).
-    #[arg(long, conflicts_with = "frames")]
+    #[arg(long, conflicts_with = "frames", allow_negative_numbers = true)]
     pub seconds: Option<f64>,
     /// Length in frames at the model frame rate.
     #[arg(long)]
@@ -264,7 +288,9 @@ pub enum BenchWhat {
     /// One training step (forward + backward + AdamW) and one sampling step (batch 1).
     Step(BenchStepArgs),
     /// Run a benchmark manifest: train (or reuse) each clip × preset, sample, score, write tables.
-    #[command(after_help = "Example:\n  sinmdm bench run bench/manifest.toml\n  sinmdm bench run bench/manifest_quick.toml --quick --out /tmp/bench")]
+    #[command(
+        after_help = "Example:\n  sinmdm bench run bench/manifest.toml\n  sinmdm bench run bench/manifest_quick.toml --quick --out /tmp/bench"
+    )]
     Run(BenchRunArgs),
 }
 
@@ -468,7 +494,7 @@ pub struct CrowdArgs {
     #[arg(long)]
     pub spacing: Option<f64>,
     /// Length in seconds (default: the training clip's length).
-    #[arg(long, conflicts_with = "frames")]
+    #[arg(long, conflicts_with = "frames", allow_negative_numbers = true)]
     pub seconds: Option<f64>,
     /// Length in frames at the model frame rate.
     #[arg(long)]

@@ -3,7 +3,7 @@
 use crate::args::ClipArgs;
 use anyhow::{Context, Result, bail};
 use sinmdm_motion::bvh::{self, ReadOptions};
-use sinmdm_motion::units::{self, ConvertOptions, Conversion, TrimStart, UpAxis};
+use sinmdm_motion::units::{self, Conversion, ConvertOptions, TrimStart, UpAxis};
 use sinmdm_motion::{Clip, Motion, TranslationMode};
 use std::path::Path;
 

@@ -22,7 +22,10 @@ fn time(name: &str, iters: usize, mut f: impl FnMut()) {
 }
 
 fn main() {
-    let args: Vec<usize> = std::env::args().skip(1).filter_map(|a| a.parse().ok()).collect();
+    let args: Vec<usize> = std::env::args()
+        .skip(1)
+        .filter_map(|a| a.parse().ok())
+        .collect();
     let (b, f) = (*args.first().unwrap_or(&64), *args.get(1).unwrap_or(&128));
     let c = 256;
     let dev = Device::flex().autodiff();
@@ -41,7 +44,10 @@ fn main() {
         let var = msq - mean.clone().square();
         let inv = (var + 1e-5).sqrt().recip();
         let y = ((g - mean) * inv).reshape([b, c, f]);
-        let y = silu(y * gn.gamma.as_ref().unwrap().val().reshape([1, c, 1]) + gn.beta.as_ref().unwrap().val().reshape([1, c, 1]));
+        let y = silu(
+            y * gn.gamma.as_ref().unwrap().val().reshape([1, c, 1])
+                + gn.beta.as_ref().unwrap().val().reshape([1, c, 1]),
+        );
         let _ = y.sum().backward();
     });
     let conv = Conv1dConfig::new(c, c, 3)
@@ -57,9 +63,15 @@ fn main() {
     let xt = Tensor::<3>::random([b, f, c], Distribution::Normal(0.0, 1.0), &dev).require_grad();
     time("conv as matmul (channels-last) f+b", 5, || {
         // [B, F, C] layout: unfold the 3 taps into [B*F, 3C] and one GEMM.
-        let p = xt.clone().pad([(1, 1), (0, 0)], burn::tensor::ops::PadMode::Constant(0.0));
+        let p = xt
+            .clone()
+            .pad([(1, 1), (0, 0)], burn::tensor::ops::PadMode::Constant(0.0));
         let taps = Tensor::cat(
-            vec![p.clone().narrow(1, 0, f), p.clone().narrow(1, 1, f), p.narrow(1, 2, f)],
+            vec![
+                p.clone().narrow(1, 0, f),
+                p.clone().narrow(1, 1, f),
+                p.narrow(1, 2, f),
+            ],
             2,
         );
         let y = taps.reshape([b * f, 3 * c]).matmul(w.clone());

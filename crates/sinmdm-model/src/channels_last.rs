@@ -1,12 +1,12 @@
 //! The network's layers applied to channels-last activations `[B, F, C]` (frames before
 //! channels), which is how the UNet runs internally: every convolution becomes a GEMM over rows
-//! of frames (see `sinmdm_kernels`). The parameters stay in Burn's standard modules and layouts
+//! of frames (see [`crate::kernels`]). The parameters stay in Burn's standard modules and layouts
 //! (`Conv1d [out, in, k]`, `GroupNorm` γ/β), so reference import and model files do not change.
 
+use crate::kernels::{Activation, GroupNormSpec, conv_k3, group_norm_act};
 use burn::nn::GroupNorm;
 use burn::nn::conv::Conv1d;
 use burn::prelude::*;
-use sinmdm_kernels::{Activation, GroupNormSpec, conv_k3, group_norm_act};
 
 /// `Conv1d` with kernel 3 and "same" padding on `x [B, F, in]` → `[B, F, out]`.
 pub(crate) fn conv3(conv: &Conv1d, x: Tensor<3>) -> Tensor<3> {

@@ -12,6 +12,7 @@ pub mod embedding;
 pub mod error;
 pub mod features;
 pub mod import;
+pub mod kernels;
 pub mod model_file;
 pub mod qna;
 pub mod resblock;

@@ -11,20 +11,20 @@
 //!
 //! Because q̂ is shared by all windows, `s` is computed once per frame with the query folded into
 //! Wk (`Wk·q̂`, a `[C, H]` matrix), in the same GEMM as the values: `u·[W_vᵀ | Wk·q̂]`. The window
-//! softmax and weighted sum are one fused op (`sinmdm_kernels::window_attention`, which subtracts
+//! softmax and weighted sum are one fused op (`crate::kernels::window_attention`, which subtracts
 //! the per-window maximum: allowed by MODEL.md §2.5; the reference does not).
 
+use crate::kernels::{Activation, window_attention};
 use burn::module::Param;
 use burn::nn::conv::Conv1d;
 use burn::nn::{GroupNorm, Initializer};
 use burn::prelude::*;
-use sinmdm_kernels::{Activation, window_attention};
 
 use crate::channels_last::{bias_of, conv1, conv1_matrix, norm_act};
 use crate::resblock::{group_norm, torch_conv};
 
 /// Window size of the local attention (fixed at 3 in the reference's UNet).
-pub const WINDOW: usize = sinmdm_kernels::window_attention::WINDOW;
+pub const WINDOW: usize = crate::kernels::window_attention::WINDOW;
 
 /// The fused QnA layer (reference `FusedQnA1d`, key prefix `….attention`).
 #[derive(Module, Debug)]

@@ -11,12 +11,12 @@
 //! `SiLU(emb)` is shared by every block, so the caller passes it in precomputed. GroupNorm, the
 //! scale-shift and SiLU run as one fused op; the convolutions as GEMMs (`crate::channels_last`).
 
+use crate::kernels::Activation;
 use burn::nn::conv::{Conv1d, Conv1dConfig};
 use burn::nn::{
     Dropout, DropoutConfig, GroupNorm, GroupNormConfig, Initializer, Linear, PaddingConfig1d,
 };
 use burn::prelude::*;
-use sinmdm_kernels::Activation;
 
 use crate::channels_last::{conv1, conv3, norm_act, norm_scale_shift_act};
 use crate::embedding::torch_linear;
@@ -101,7 +101,10 @@ impl ResBlock {
 
     /// `x [B, F, cin]` (channels last), `emb_silu = SiLU(emb) [B, emb_dim]` → `[B, F, width]`.
     pub fn forward(&self, x: Tensor<3>, emb_silu: Tensor<2>) -> Tensor<3> {
-        let h = conv3(&self.in_conv, norm_act(&self.in_norm, x.clone(), Activation::Silu));
+        let h = conv3(
+            &self.in_conv,
+            norm_act(&self.in_norm, x.clone(), Activation::Silu),
+        );
         let ss = self.emb_linear.forward(emb_silu);
         let scale = ss.clone().narrow(1, 0, self.width);
         let shift = ss.narrow(1, self.width, self.width);

@@ -151,7 +151,9 @@ impl TrainConfig {
         if let Some(c) = self.crop
             && c < 8
         {
-            return Err(Error::Config(format!("crop must be at least 8 frames, got {c}")));
+            return Err(Error::Config(format!(
+                "crop must be at least 8 frames, got {c}"
+            )));
         }
         if self.smooth_weight > 0.0 {
             return Err(Error::Unsupported(

@@ -7,13 +7,13 @@
 //! one zero frame appended before the first conv (it takes part in every GroupNorm) and the output
 //! is cropped back, as in the reference. The output is the x0 prediction.
 
+use crate::kernels::Activation;
 use burn::module::{ModuleVisitor, Param};
 use burn::nn::GroupNorm;
 use burn::nn::conv::Conv1d;
 use burn::prelude::*;
 use burn::tensor::activation::silu;
 use burn::tensor::ops::PadMode;
-use sinmdm_kernels::Activation;
 
 use crate::channels_last::{conv3, norm_act};
 use crate::config::UNetConfig;

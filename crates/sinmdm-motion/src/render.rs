@@ -288,51 +288,57 @@ impl AnimLayout {
     }
 }
 
-/// Panel, scale and bound centres for figures seen by `probe` (following the root or not).
+/// Panels fitted to figures: their size, the common scale and each figure's bound centre.
+struct PanelFit {
+    panel: (u32, u32),
+    scale: f64,
+    centers: Vec<DVec2>,
+    /// How much of the panel height the tallest figure takes.
+    fill: f64,
+}
+
+/// Panels for figures seen by `probe`, following the root or not.
 fn fit_panels(
     figs: &[Figure],
     probe: &Camera,
     follow: bool,
     opts: &RenderOptions,
-) -> Result<((u32, u32), f64, Vec<DVec2>, f64)> {
+) -> Result<PanelFit> {
     let bounds: Vec<Bounds2> = figs.iter().map(|f| f.bounds(probe, follow)).collect();
     let floor = 0.1 * figs.iter().map(|f| f.height).fold(0.0, f64::max);
     let size = bounds.iter().fold(DVec2::ZERO, |s, b| s.max(b.size(floor)));
     let panel = panel_size(size, figs.len() as u32, 1, opts, DEFAULT_GIF_HEIGHT)?;
     let scale = fit_scale(size, f64::from(panel.0), f64::from(panel.1));
-    // How much of the panel height the tallest figure takes.
     let tallest = figs.iter().map(|f| f.height).fold(0.0, f64::max);
-    let fill = scale * tallest / f64::from(panel.1);
-    Ok((
+    Ok(PanelFit {
         panel,
         scale,
-        bounds.iter().map(Bounds2::center).collect(),
-        fill,
-    ))
+        centers: bounds.iter().map(Bounds2::center).collect(),
+        fill: scale * tallest / f64::from(panel.1),
+    })
 }
 
 fn anim_layout(figs: &[Figure], opts: &RenderOptions) -> Result<AnimLayout> {
     let view = opts.view.unwrap_or_else(|| figs[0].auto_view());
     let probe = Camera::new(&view, 1.0, DVec2::ZERO, DVec2::ZERO);
     let fixed = fit_panels(figs, &probe, false, opts)?;
-    let follow = match opts.camera {
-        CameraMode::Fixed => false,
-        CameraMode::Follow => true,
+    let (fit, follow) = match opts.camera {
+        CameraMode::Fixed => (fixed, false),
+        CameraMode::Follow => (fit_panels(figs, &probe, true, opts)?, true),
         CameraMode::Auto => {
             let tracked = fit_panels(figs, &probe, true, opts)?;
-            fixed.3 < AUTO_FOLLOW_FILL * tracked.3
+            if fixed.fill < AUTO_FOLLOW_FILL * tracked.fill {
+                (tracked, true)
+            } else {
+                (fixed, false)
+            }
         }
-    };
-    let (panel, scale, centers, _) = if follow {
-        fit_panels(figs, &probe, true, opts)?
-    } else {
-        fixed
     };
     Ok(AnimLayout {
         view,
-        panel,
-        scale,
-        centers,
+        panel: fit.panel,
+        scale: fit.scale,
+        centers: fit.centers,
         follow,
     })
 }

@@ -166,7 +166,10 @@ mod tests {
                     .to_cols_array()
                     .iter()
                     .fold(0.0f64, |m, v| m.max(v.abs()));
-                assert!(err < 1e-9, "order {order:?} angles {e:?}: matrix error {err}");
+                assert!(
+                    err < 1e-9,
+                    "order {order:?} angles {e:?}: matrix error {err}"
+                );
             }
         }
     }

@@ -144,7 +144,10 @@ impl Joint {
 
     /// The rotation axes in channel order (length 0 to 3).
     pub fn rotation_axes(&self) -> Vec<Axis> {
-        self.channels.iter().filter_map(|c| c.rotation_axis()).collect()
+        self.channels
+            .iter()
+            .filter_map(|c| c.rotation_axis())
+            .collect()
     }
 }
 
@@ -301,7 +304,13 @@ mod tests {
     fn channel_starts_follow_file_order() {
         use Channel::*;
         let s = Skeleton::new(vec![
-            joint("Hips", None, vec![Xposition, Yposition, Zposition, Zrotation, Xrotation, Yrotation]),
+            joint(
+                "Hips",
+                None,
+                vec![
+                    Xposition, Yposition, Zposition, Zrotation, Xrotation, Yrotation,
+                ],
+            ),
             joint("Spine", Some(0), vec![Zrotation, Xrotation, Yrotation]),
             joint("Aux", Some(1), vec![]),
             joint("Head", Some(1), vec![Yrotation]),

@@ -64,7 +64,9 @@ fn step(a: BenchStepArgs) -> Result<()> {
         denoiser.predict_x0(&x, 500)?;
         Ok(())
     })?;
-    let threads = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1);
+    let threads = std::thread::available_parallelism()
+        .map(|n| n.get())
+        .unwrap_or(1);
     let res = serde_json::json!({
         "params": params,
         "threads": threads,

@@ -53,7 +53,11 @@ pub fn run(args: ConvertArgs) -> Result<()> {
         let (resampled, report) = resample::resample(&clip, fps)?;
         eprintln!(
             "resampled {} frames at {} fps to {} frames at {} fps ({:?})",
-            report.source_frames, report.source_fps, report.target_frames, report.target_fps, report.method
+            report.source_frames,
+            report.source_fps,
+            report.target_frames,
+            report.target_fps,
+            report.method
         );
         clip = resampled;
     }

@@ -25,8 +25,14 @@ pub fn sampler_of(kind: SamplerArg, steps: Option<usize>) -> Result<SamplerKind>
 
 /// `out.bvh` → `out_03.bvh` for member `i` of a set.
 pub fn numbered(path: &Path, i: usize) -> PathBuf {
-    let stem = path.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
-    let ext = path.extension().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
+    let stem = path
+        .file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    let ext = path
+        .extension()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_default();
     path.with_file_name(format!("{stem}_{i:02}.{ext}"))
 }
 
@@ -46,7 +52,11 @@ pub fn write_clips(
         Format::Bvh => {
             let mut paths = vec![];
             for (i, clip) in clips.iter().enumerate() {
-                let path = if clips.len() == 1 { output.to_path_buf() } else { numbered(output, i) };
+                let path = if clips.len() == 1 {
+                    output.to_path_buf()
+                } else {
+                    numbered(output, i)
+                };
                 let motion = generator.to_motion(clip)?;
                 bvh::write_file(&motion, &path)?;
                 paths.push(path);
@@ -153,7 +163,11 @@ pub fn run(args: GenerateArgs) -> Result<()> {
         clips.len(),
         frames as f64 / fps,
         sample_s,
-        paths.iter().map(|p| p.display().to_string()).collect::<Vec<_>>().join(", ")
+        paths
+            .iter()
+            .map(|p| p.display().to_string())
+            .collect::<Vec<_>>()
+            .join(", ")
     );
     Ok(())
 }

@@ -120,7 +120,11 @@ pub fn run(args: InspectArgs) -> Result<()> {
     )?;
     writeln!(out, "up axis:      {}", report.up_axis)?;
     writeln!(out, "translations: {}", report.translation_mode)?;
-    writeln!(out, "trim start:   {} frame(s)", report.trimmed_start_frames)?;
+    writeln!(
+        out,
+        "trim start:   {} frame(s)",
+        report.trimmed_start_frames
+    )?;
     writeln!(out, "height:       {:.3} m", report.height_m)?;
     writeln!(
         out,

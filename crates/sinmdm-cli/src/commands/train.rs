@@ -24,7 +24,8 @@ pub fn checkpoint_path(output: &std::path::Path) -> PathBuf {
 /// Runs `sinmdm train`.
 pub fn run(args: TrainArgs) -> Result<()> {
     let started = Instant::now();
-    let bytes = std::fs::read(&args.clip).with_context(|| format!("reading {}", args.clip.display()))?;
+    let bytes =
+        std::fs::read(&args.clip).with_context(|| format!("reading {}", args.clip.display()))?;
     let loaded = clip::load(&args.clip, &args.clip_args)?;
     for w in &loaded.warnings {
         eprintln!("warning: {w}");
@@ -100,7 +101,11 @@ pub fn run(args: TrainArgs) -> Result<()> {
                 data.features.channels()
             );
         }
-        eprintln!("resuming from {} at step {}", ckpt.display(), t.steps_done());
+        eprintln!(
+            "resuming from {} at step {}",
+            ckpt.display(),
+            t.steps_done()
+        );
         t
     } else {
         let c = data.features.channels();
@@ -161,7 +166,10 @@ pub fn run(args: TrainArgs) -> Result<()> {
     let mut last_line = Instant::now();
     let outcome = trainer.run(&data.features, Some(&ckpt), &stop, &mut |p| {
         bar.set_position(p.step as u64);
-        bar.set_message(format!("loss {:.5}  {:.2} steps/s", p.loss, p.steps_per_sec));
+        bar.set_message(format!(
+            "loss {:.5}  {:.2} steps/s",
+            p.loss, p.steps_per_sec
+        ));
         if plain && (last_line.elapsed().as_secs() >= 10 || p.step == p.total) {
             last_line = Instant::now();
             eprintln!(

@@ -1,4 +1,4 @@
-//! sinmdm-kernels: fused CPU operations for the QnA-UNet on channels-last tensors
+//! Fused CPU operations for the QnA-UNet on channels-last tensors
 //! (`[batch, frames, channels]`), each with a hand-written backward pass for Burn's autodiff.
 //!
 //! Every public op takes and returns ordinary Burn `Tensor`s. On Flex (plain or autodiff) it runs

@@ -12,7 +12,10 @@ const ROUND_MAGIC: f32 = 12_582_912.0;
 #[inline(always)]
 pub(crate) fn exp(x: f32) -> f32 {
     let x = x.clamp(-87.0, 88.0);
-    let k = (x * LOG2E + ROUND_MAGIC) - ROUND_MAGIC;
+    // `shifted` holds round(x·log2 e) in its low mantissa bits (two's complement around the
+    // magic constant); reading them as an integer avoids a float→int conversion.
+    let shifted = x * LOG2E + ROUND_MAGIC;
+    let k = shifted - ROUND_MAGIC;
     let r = x - k * LN2_HI - k * LN2_LO;
     let mut p = 1.987_569_1e-4_f32;
     p = p * r + 1.398_199_9e-3;
@@ -22,7 +25,8 @@ pub(crate) fn exp(x: f32) -> f32 {
     p = p * r + 5.000_000_1e-1;
     let e = p * r * r + r + 1.0;
     // 2^k through the exponent bits; k ∈ [−126, 127] after the clamp.
-    let scale = f32::from_bits(((k as i32 + 127) as u32) << 23);
+    let k_bits = shifted.to_bits().wrapping_sub(ROUND_MAGIC.to_bits());
+    let scale = f32::from_bits(k_bits.wrapping_add(127) << 23);
     e * scale
 }
 

@@ -86,9 +86,9 @@ mod fast {
     use burn_flex::{Flex, FlexTensor};
     use rayon::prelude::*;
 
-    use crate::bridge::{self, Placement};
-    use crate::fast_math::exp;
-    use crate::flex_buf::{contiguous, tensor, values};
+    use crate::kernels::bridge::{self, Placement};
+    use crate::kernels::fast_math::exp;
+    use crate::kernels::flex_buf::{contiguous, tensor, values};
 
     /// The fast path, or None if the tensors are not all on Flex.
     pub(super) fn window_attention(
@@ -296,7 +296,7 @@ mod fast {
 #[cfg(all(test, feature = "flex"))]
 mod tests {
     use super::*;
-    use crate::test_util::{assert_close, grad_of, random};
+    use crate::kernels::test_util::{assert_close, grad_of, random};
 
     #[test]
     fn forward_matches_reference() {

@@ -1,10 +1,10 @@
 //! Times each fused op against its generic-Burn reference at the paper's training shape
 //! (forward alone on plain Flex, forward + backward on autodiff Flex).
-//! `cargo run -p sinmdm-kernels --example bench_ops [B F C]`
+//! `cargo run -p sinmdm-model --example bench_ops [B F C]`
 
 use burn::prelude::*;
 use burn::tensor::Distribution;
-use sinmdm_kernels::*;
+use sinmdm_model::kernels::*;
 use std::time::Instant;
 
 /// Process CPU time (user + system) in ms, from /proc/self/stat (clock ticks of 10 ms).

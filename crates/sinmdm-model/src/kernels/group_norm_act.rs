@@ -91,9 +91,9 @@ mod fast {
     use burn_flex::{Flex, FlexTensor};
     use rayon::prelude::*;
 
-    use crate::bridge::{self, Placement};
-    use crate::fast_math::{silu, silu_grad};
-    use crate::flex_buf::{contiguous, tensor, values};
+    use crate::kernels::bridge::{self, Placement};
+    use crate::kernels::fast_math::{silu, silu_grad};
+    use crate::kernels::flex_buf::{contiguous, tensor, values};
 
     /// The fast path, or None if the tensors are not all on Flex.
     pub(super) fn group_norm_act(
@@ -137,15 +137,31 @@ mod fast {
         rstd: Vec<f32>,
     }
 
-    /// Per-group mean and 1/√(var + eps) of one sequence `xb [F, C]`.
+    /// Rows summed in f32 before being added to the f64 totals (bounds the f32 rounding error
+    /// while keeping the inner loops vectorisable).
+    const BLOCK: usize = 16;
+
+    /// Adds f32 partial sums into f64 totals and clears them.
+    fn flush(total: &mut [f64], partial: &mut [f32]) {
+        for (t, p) in total.iter_mut().zip(partial.iter_mut()) {
+            *t += f64::from(*p);
+            *p = 0.0;
+        }
+    }
+
+    /// Per-group mean and 1/√(var + eps) of one sequence `xb [F, C]` (two-pass variance).
     fn sequence_stats(xb: &[f32], c: usize, groups: usize, eps: f64) -> (Vec<f32>, Vec<f32>) {
         let cg = c / groups;
         let count = (xb.len() / c * cg) as f64;
         let mut s1 = vec![0f64; c];
-        for row in xb.chunks_exact(c) {
-            for (a, &v) in s1.iter_mut().zip(row) {
-                *a += f64::from(v);
+        let mut p = vec![0f32; c];
+        for block in xb.chunks(BLOCK * c) {
+            for row in block.chunks_exact(c) {
+                for (a, &v) in p.iter_mut().zip(row) {
+                    *a += v;
+                }
             }
+            flush(&mut s1, &mut p);
         }
         let mean: Vec<f64> = s1
             .chunks_exact(cg)
@@ -153,17 +169,93 @@ mod fast {
             .collect();
         let mean_c: Vec<f32> = (0..c).map(|ch| mean[ch / cg] as f32).collect();
         let mut s2 = vec![0f64; c];
-        for row in xb.chunks_exact(c) {
-            for ((a, &v), &m) in s2.iter_mut().zip(row).zip(&mean_c) {
-                let d = f64::from(v - m);
-                *a += d * d;
+        for block in xb.chunks(BLOCK * c) {
+            for row in block.chunks_exact(c) {
+                for ((a, &v), &m) in p.iter_mut().zip(row).zip(&mean_c) {
+                    let d = v - m;
+                    *a += d * d;
+                }
             }
+            flush(&mut s2, &mut p);
         }
         let rstd = s2
             .chunks_exact(cg)
             .map(|s| (1.0 / (s.iter().sum::<f64>() / count + eps).sqrt()) as f32)
             .collect();
         (mean.into_iter().map(|m| m as f32).collect(), rstd)
+    }
+
+    /// Per-channel constants of one sequence in the backward pass.
+    struct ChannelCoefs<'a> {
+        mean: &'a [f32],
+        rstd: &'a [f32],
+        /// z = x·a + d.
+        a: &'a [f32],
+        d: &'a [f32],
+    }
+
+    /// Backward pass A over one sequence: writes gz = ∂y/∂z·gy into `gz` and returns the
+    /// per-channel Σ_t gz·n and Σ_t gz.
+    fn grad_pass_a<const SILU: bool>(
+        gz: &mut [f32],
+        xb: &[f32],
+        gyb: &[f32],
+        k: &ChannelCoefs<'_>,
+    ) -> (Vec<f64>, Vec<f64>) {
+        let c = k.mean.len();
+        let (m, r, a, d) = (&k.mean[..c], &k.rstd[..c], &k.a[..c], &k.d[..c]);
+        let mut g_scale = vec![0f64; c];
+        let mut g_shift = vec![0f64; c];
+        let mut ps = vec![0f32; c];
+        let mut pt = vec![0f32; c];
+        let (ps_c, pt_c) = (&mut ps[..c], &mut pt[..c]);
+        for ((gblock, xblock), gyblock) in gz
+            .chunks_mut(BLOCK * c)
+            .zip(xb.chunks(BLOCK * c))
+            .zip(gyb.chunks(BLOCK * c))
+        {
+            for ((gr, xr), gyr) in gblock
+                .chunks_exact_mut(c)
+                .zip(xblock.chunks_exact(c))
+                .zip(gyblock.chunks_exact(c))
+            {
+                let (gr, xr, gyr) = (&mut gr[..c], &xr[..c], &gyr[..c]);
+                for ch in 0..c {
+                    let v = xr[ch];
+                    let g = if SILU {
+                        gyr[ch] * silu_grad(v * a[ch] + d[ch])
+                    } else {
+                        gyr[ch]
+                    };
+                    gr[ch] = g;
+                    ps_c[ch] += g * ((v - m[ch]) * r[ch]);
+                    pt_c[ch] += g;
+                }
+            }
+            flush(&mut g_scale, ps_c);
+            flush(&mut g_shift, pt_c);
+        }
+        (g_scale, g_shift)
+    }
+
+    /// Backward pass B: gx = rstd·(gz·scale − k1 − n·k2), in place over `gz`.
+    fn grad_pass_b(
+        g: &mut [f32],
+        xb: &[f32],
+        k: &ChannelCoefs<'_>,
+        scale: &[f32],
+        k1: &[f32],
+        k2: &[f32],
+    ) {
+        let c = k.mean.len();
+        let (m, r, s, k1, k2) = (&k.mean[..c], &k.rstd[..c], &scale[..c], &k1[..c], &k2[..c]);
+        for (gr, xr) in g.chunks_exact_mut(c).zip(xb.chunks_exact(c)) {
+            let (gr, xr) = (&mut gr[..c], &xr[..c]);
+            for ch in 0..c {
+                let n = (xr[ch] - m[ch]) * r[ch];
+                gr[ch] = r[ch] * (gr[ch] * s[ch] - k1[ch] - n * k2[ch]);
+            }
+        }
     }
 
     /// Per-channel `(mean, rstd)` of sequence `bi` from the per-group statistics.
@@ -261,26 +353,17 @@ mod fast {
                 let s = &sv[bi * c..(bi + 1) * c];
                 let a: Vec<f32> = (0..c).map(|ch| r[ch] * s[ch]).collect();
                 let d: Vec<f32> = (0..c).map(|ch| tv[bi * c + ch] - m[ch] * a[ch]).collect();
+                let coefs = ChannelCoefs {
+                    mean: &m,
+                    rstd: &r,
+                    a: &a,
+                    d: &d,
+                };
                 // Pass A: gz (stored in gx), Σ_t gz·n and Σ_t gz per channel.
-                let mut g_scale = vec![0f64; c];
-                let mut g_shift = vec![0f64; c];
-                for ((gr, xr), gyr) in gxb
-                    .chunks_exact_mut(c)
-                    .zip(xb.chunks_exact(c))
-                    .zip(gyb.chunks_exact(c))
-                {
-                    for ch in 0..c {
-                        let v = xr[ch];
-                        let gz = match act {
-                            Activation::Identity => gyr[ch],
-                            Activation::Silu => gyr[ch] * silu_grad(v * a[ch] + d[ch]),
-                        };
-                        let n = (v - m[ch]) * r[ch];
-                        gr[ch] = gz;
-                        g_scale[ch] += f64::from(gz * n);
-                        g_shift[ch] += f64::from(gz);
-                    }
-                }
+                let (g_scale, g_shift) = match act {
+                    Activation::Identity => grad_pass_a::<false>(gxb, xb, gyb, &coefs),
+                    Activation::Silu => grad_pass_a::<true>(gxb, xb, gyb, &coefs),
+                };
                 // Group sums of gn = gz·scale and gn·n, as per-channel constants.
                 let mut k1 = vec![0f32; c];
                 let mut k2 = vec![0f32; c];
@@ -294,12 +377,7 @@ mod fast {
                     }
                 }
                 // Pass B: gx = rstd·(gz·scale − mean(gn) − n·mean(gn·n)).
-                for (gr, xr) in gxb.chunks_exact_mut(c).zip(xb.chunks_exact(c)) {
-                    for ch in 0..c {
-                        let n = (xr[ch] - m[ch]) * r[ch];
-                        gr[ch] = r[ch] * (gr[ch] * s[ch] - k1[ch] - n * k2[ch]);
-                    }
-                }
+                grad_pass_b(gxb, xb, &coefs, s, &k1, &k2);
                 (
                     g_scale.into_iter().map(|v| v as f32).collect(),
                     g_shift.into_iter().map(|v| v as f32).collect(),
@@ -365,7 +443,7 @@ mod fast {
 #[cfg(all(test, feature = "flex"))]
 mod tests {
     use super::*;
-    use crate::test_util::{assert_close, grad_of, random};
+    use crate::kernels::test_util::{assert_close, grad_of, random};
 
     fn spec(groups: usize, activation: Activation) -> GroupNormSpec {
         GroupNormSpec {

@@ -52,8 +52,10 @@ mod fast {
     use burn_autodiff::ops::{Backward, Ops, OpsKind};
     use burn_flex::{Flex, FlexTensor};
 
-    use crate::bridge::{self, Placement};
-    use crate::flex_buf::{column_sums, contiguous, matmul, pad_time, tensor, values, view};
+    use crate::kernels::bridge::{self, Placement};
+    use crate::kernels::flex_buf::{
+        column_sums, contiguous, matmul, pad_time, tensor, values, view,
+    };
 
     /// The fast path, or None if the tensors are not all on Flex.
     pub(super) fn conv_k3(
@@ -260,7 +262,7 @@ mod fast {
 #[cfg(all(test, feature = "flex"))]
 mod tests {
     use super::*;
-    use crate::test_util::{assert_close, grad_of, random};
+    use crate::kernels::test_util::{assert_close, grad_of, random};
 
     #[test]
     fn forward_matches_burn_conv1d() {
