@@ -58,7 +58,7 @@ fn cli_train_interrupted_and_resumed_equals_uninterrupted() {
     // The same run, stopped by SIGINT once its first checkpoint is on disk.
     let resumed = dir.join("resumed.model");
     let ckpt = dir.join("resumed.model.ckpt");
-    let mut child = Command::new(sinmdm_bin())
+    let child = Command::new(sinmdm_bin())
         .args(train_args(&resumed, steps))
         .stderr(Stdio::piped())
         .spawn()
