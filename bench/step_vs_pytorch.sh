@@ -13,7 +13,7 @@ OUT=${1:-bench/results/step_speed.md}
 PYTHON=${PYTHON:-python3}
 SINMDM=${SINMDM:-$ROOT/target/release/sinmdm}
 BASELINE=${BASELINE:-$ROOT/../shared/bench/pytorch_step.py}
-ITERS=${ITERS:-5}
+ITERS=${ITERS:-10}
 [ -x "$SINMDM" ] || { echo "no $SINMDM: cargo build --release -p sinmdm-cli" >&2; exit 1; }
 [ -f "$BASELINE" ] || { echo "no $BASELINE (../shared is absent)" >&2; exit 1; }
 export RAYON_NUM_THREADS=2 OMP_NUM_THREADS=2
@@ -35,11 +35,12 @@ done
   echo "# One training step and one sampling step: sinmdm vs PyTorch (CPU)"
   echo
   echo "Hardware: $(nproc) cores, $(grep -m1 'model name' /proc/cpuinfo | cut -d: -f2 | sed 's/^ //'); $(uname -sr)."
+  echo "PyTorch $("$PYTHON" -c 'import torch; print(torch.__version__)'); sinmdm $(git rev-parse --short HEAD 2>/dev/null || echo '?') (release build, Flex backend with the fused kernels)."
   echo "Both programs with 2 threads, run alternately in one session ($(date -u +%Y-%m-%d)); median of $ITERS timed iterations after one warm-up."
   echo "Command: \`bash bench/step_vs_pytorch.sh\`. train = forward + backward + AdamW; sample = one denoising forward, batch 1."
   echo
-  echo "| config | B | frames | C | width | PyTorch train ms | sinmdm train ms | ratio | PyTorch sample ms (B=1) | sinmdm sample ms (B=1) | ratio |"
-  echo "|---|---|---|---|---|---|---|---|---|---|---|"
+  echo "| config | B | frames | C | width | PyTorch train ms | sinmdm train ms | ratio | PyTorch sample ms (B=1) | sinmdm sample ms (B=1) | ratio | sinmdm train peak RSS MiB | RSS growth over the second half of the steps MiB |"
+  echo "|---|---|---|---|---|---|---|---|---|---|---|---|---|"
   for cfg in "${CONFIGS[@]}"; do
     read -r name b f c w <<<"$cfg"
     "$PYTHON" - "$tmp/$name.torch.json" "$tmp/$name.ours.json" "$name" "$b" "$f" "$c" "$w" <<'PY'
@@ -48,7 +49,9 @@ t, o = (json.load(open(p)) for p in sys.argv[1:3])
 name, b, f, c, w = sys.argv[3:8]
 tt, ot = t["train_step_ms"], o["train_step_ms"]
 ts, os_ = t["sample_step_ms_b1"], o["sample_step_ms_b1"]
-print(f"| {name} | {b} | {f} | {c} | {w} | {tt:.1f} | {ot:.1f} | {ot/tt:.2f} | {ts:.2f} | {os_:.2f} | {os_/ts:.2f} |")
+peak, growth = o.get("train_peak_rss_mib"), o.get("train_rss_growth_mib")
+fmt = lambda v: "–" if v is None else f"{v:.0f}"
+print(f"| {name} | {b} | {f} | {c} | {w} | {tt:.1f} | {ot:.1f} | {ot/tt:.2f} | {ts:.2f} | {os_:.2f} | {os_/ts:.2f} | {fmt(peak)} | {fmt(growth)} |")
 PY
   done
   echo

@@ -27,3 +27,8 @@ pub use pipeline::{
 pub use sinmdm_model as model;
 pub use sinmdm_motion as motion;
 pub use stream::{MotionStream, StreamFrame, StreamOptions};
+
+// The README's Rust snippets compile as doc tests.
+#[cfg(doctest)]
+#[doc = include_str!("../README.md")]
+struct ReadmeDoctests;

@@ -196,6 +196,13 @@ pub struct TrainArgs {
     /// Learning rate (default: the preset's).
     #[arg(long)]
     pub lr: Option<f64>,
+    /// Per-step learning-rate decay γ (lr·γ^step; default: the preset's, `1` = constant).
+    #[arg(long)]
+    pub lr_gamma: Option<f64>,
+    /// Decay of the exponential moving average of the weights that sampling uses (default: the
+    /// preset's; `0` = off, sample the raw weights as the reference does).
+    #[arg(long)]
+    pub ema: Option<f64>,
     /// Network width (default: the preset's).
     #[arg(long)]
     pub width: Option<usize>,

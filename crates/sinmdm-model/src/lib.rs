@@ -8,6 +8,7 @@
 mod channels_last;
 pub mod config;
 pub mod device;
+pub mod ema;
 pub mod embedding;
 pub mod error;
 pub mod features;

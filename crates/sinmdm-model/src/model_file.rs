@@ -37,6 +37,10 @@ pub const EXTENSION: &str = "sinmdm";
 /// Name of the U8 tensor that holds a checkpoint's optimizer state.
 pub const OPTIMIZER_TENSOR: &str = "__optimizer__";
 
+/// The checkpoint blob holding the weight average, when the recipe keeps one (U8, see
+/// [`crate::ema::Ema::to_bytes`]).
+pub const EMA_TENSOR: &str = "__ema__";
+
 const META_FORMAT: &str = "format";
 const META_HEADER: &str = "sinmdm";
 
@@ -146,7 +150,18 @@ impl ModelFile {
     /// Reads a model file (or a checkpoint) and builds its network on `device`.
     pub fn load(path: &Path, device: &Device) -> Result<(ModelFile, UNet)> {
         let raw = RawFile::read(path)?;
-        let model = raw.load_model(device, false)?;
+        let mut model = raw.load_model(device, false)?;
+        // A checkpoint holds the raw weights; sample it the way its finished model would be.
+        if raw.header.kind == FileKind::Checkpoint
+            && let Some(decay) = raw.header.model.train.as_ref().and_then(|t| t.ema)
+        {
+            let blob = raw
+                .blob(EMA_TENSOR)?
+                .ok_or_else(|| corrupt(path, "the weight average is missing"))?;
+            let ema = crate::ema::Ema::from_bytes(decay, &blob, &model)
+                .map_err(|e| corrupt(path, e.to_string()))?;
+            model = ema.apply(model);
+        }
         Ok((raw.header.model, model))
     }
 

@@ -26,10 +26,11 @@ use rand_distr::{Distribution, StandardNormal};
 use serde::{Deserialize, Serialize};
 
 use crate::config::UNetConfig;
+use crate::ema::Ema;
 use crate::error::{Error, Result};
 use crate::features::Features;
 use crate::model_file::{
-    FileKind, Header, ModelFile, ModelSource, OPTIMIZER_TENSOR, RawFile, write_file,
+    EMA_TENSOR, FileKind, Header, ModelFile, ModelSource, OPTIMIZER_TENSOR, RawFile, write_file,
 };
 use crate::resize::{augment_width, resize_bicubic};
 use crate::schedule::{DIFFUSION_STEPS, Schedule};
@@ -64,6 +65,10 @@ pub struct TrainConfig {
     /// crops of a few times that see every motif while costing a fraction of the clip.
     #[serde(default)]
     pub crop: Option<usize>,
+    /// Decay of an exponential moving average of the weights, used for sampling and the saved
+    /// model (see [`crate::ema`]); `None` (the reference) samples the raw weights.
+    #[serde(default)]
+    pub ema: Option<f64>,
 }
 
 impl TrainConfig {
@@ -81,6 +86,7 @@ impl TrainConfig {
             checkpoint_every: 5_000,
             smooth_weight: 0.0,
             crop: None,
+            ema: None,
         }
     }
 
@@ -100,6 +106,7 @@ impl TrainConfig {
             checkpoint_every: 0,
             smooth_weight: 0.0,
             crop: None,
+            ema: None,
         }
     }
 
@@ -120,6 +127,7 @@ impl TrainConfig {
             checkpoint_every: 500,
             smooth_weight: 0.0,
             crop: Some(64),
+            ema: None,
         }
     }
 
@@ -146,6 +154,13 @@ impl TrainConfig {
             return Err(Error::Config(format!(
                 "smooth_weight must be ≥ 0, got {}",
                 self.smooth_weight
+            )));
+        }
+        if let Some(d) = self.ema
+            && !(d.is_finite() && d > 0.0 && d < 1.0)
+        {
+            return Err(Error::Config(format!(
+                "ema (the weight-average decay) must lie in (0, 1), got {d}"
             )));
         }
         if let Some(c) = self.crop
@@ -249,6 +264,7 @@ pub struct Trainer {
     rng: ChaCha8Rng,
     device: Device,
     schedule: Schedule,
+    ema: Option<Ema>,
 }
 
 fn normals(rng: &mut ChaCha8Rng, n: usize) -> Vec<f32> {
@@ -268,7 +284,9 @@ impl Trainer {
         device.seed(config.seed);
         let model = config.unet.init(&device)?;
         model.visit(&mut Materialize);
+        let ema = config.ema.map(|d| Ema::new(d, &model));
         Ok(Self {
+            ema,
             rng: ChaCha8Rng::seed_from_u64(config.seed),
             config,
             source,
@@ -300,9 +318,14 @@ impl Trainer {
         &self.model
     }
 
-    /// A copy of the network for inference (no autodiff, dropout off).
+    /// A copy of the network for inference (no autodiff, dropout off; the weight average when
+    /// the recipe keeps one).
     pub fn inference_model(&self) -> UNet {
-        self.model.valid()
+        let model = self.model.valid();
+        match &self.ema {
+            Some(ema) => ema.apply(model),
+            None => model,
+        }
     }
 
     /// The description of the current weights.
@@ -385,6 +408,9 @@ impl Trainer {
         let lr = self.config.lr_at(self.step);
         self.model = self.optim.step(lr, self.model.clone(), grads);
         self.step += 1;
+        if let Some(ema) = &mut self.ema {
+            ema.update(&self.model, self.step);
+        }
         Ok(value)
     }
 
@@ -455,12 +481,11 @@ impl Trainer {
             path: path.to_path_buf(),
             reason: format!("cannot serialize the optimizer state: {e}"),
         })?;
-        write_file(
-            path,
-            &header,
-            &self.model,
-            vec![(OPTIMIZER_TENSOR.to_string(), optim.to_vec())],
-        )
+        let mut blobs = vec![(OPTIMIZER_TENSOR.to_string(), optim.to_vec())];
+        if let Some(ema) = &self.ema {
+            blobs.push((EMA_TENSOR.to_string(), ema.to_bytes()));
+        }
+        write_file(path, &header, &self.model, blobs)
     }
 
     /// Restores a trainer from a checkpoint written by [`Trainer::save_checkpoint`], on `device`.
@@ -504,7 +529,17 @@ impl Trainer {
         let optim = optimizer()
             .from_bytes(Bytes::from_bytes_vec(blob))
             .map_err(|e| corrupt(&format!("unreadable optimizer state: {e}")))?;
+        let ema = match config.ema {
+            None => None,
+            Some(d) => {
+                let blob = raw
+                    .blob(EMA_TENSOR)?
+                    .ok_or_else(|| corrupt("the weight average is missing"))?;
+                Some(Ema::from_bytes(d, &blob, &model).map_err(|e| corrupt(&e.to_string()))?)
+            }
+        };
         Ok(Self {
+            ema,
             source: raw.header.model.source.clone(),
             config,
             model,

@@ -168,6 +168,15 @@ fn tiny_training_learns_and_samples() {
 
 #[test]
 fn resume_continues_exactly() {
+    resume_continues_exactly_with(None);
+}
+
+#[test]
+fn resume_continues_exactly_with_a_weight_average() {
+    resume_continues_exactly_with(Some(0.9));
+}
+
+fn resume_continues_exactly_with(ema: Option<f64>) {
     let _lock = BACKEND_RNG.lock().unwrap_or_else(|e| e.into_inner());
     let dev = Device::flex();
     let data = clip();
@@ -175,6 +184,7 @@ fn resume_continues_exactly() {
     cfg.steps = 6;
     cfg.unet.dropout = 0.1; // exercise the dropout RNG too
     cfg.lr_gamma = Some(0.9);
+    cfg.ema = ema;
     let source = ModelSource {
         hash: Some("synthetic".into()),
         fps: Some(30.0),
@@ -186,7 +196,7 @@ fn resume_continues_exactly() {
     let want: Vec<f32> = (0..6).map(|_| straight.step(&data).unwrap()).collect();
 
     // Stopped after 3 steps through the flag, checkpointed, resumed.
-    let path = tmp_path("resume.ckpt");
+    let path = tmp_path(&format!("resume{ema:?}.ckpt"));
     let mut first = Trainer::new(cfg, source.clone(), &dev).unwrap();
     let stop = AtomicBool::new(false);
     let mut got = Vec::new();
@@ -219,10 +229,16 @@ fn resume_continues_exactly() {
     let x = Tensor::<3>::ones([1, C, 8], &dev);
     let t = Tensor::<1, Int>::from_data(TensorData::new(vec![500i64], [1]), &dev);
     let a = model.forward(x.clone(), t.clone()).into_data();
-    let b = straight.inference_model().forward(x, t).into_data();
+    let b = straight
+        .inference_model()
+        .forward(x.clone(), t.clone())
+        .into_data();
     assert_eq!(a, b);
+    // With a weight average, inference uses it, not the raw weights.
+    let raw = straight.model().valid().forward(x, t).into_data();
+    assert_eq!(ema.is_none(), raw == b, "ema {ema:?}");
     // A model file is not a checkpoint.
-    let model_path = tmp_path("resume.sinmdm");
+    let model_path = tmp_path(&format!("resume{ema:?}.sinmdm"));
     straight.save_model(&model_path).unwrap();
     assert!(Trainer::resume(&model_path, &dev).is_err());
     std::fs::remove_file(&path).ok();

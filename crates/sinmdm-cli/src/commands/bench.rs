@@ -3,6 +3,7 @@
 //! JSON keys of `shared/bench/pytorch_step.py` so the two can be run side by side.
 
 use crate::args::{BenchArgs, BenchStepArgs, BenchWhat};
+use crate::commands::bench_run::peak_memory;
 use crate::commands::device_of;
 use anyhow::{Result, bail};
 use sinmdm::model::config::UNetConfig;
@@ -54,10 +55,16 @@ fn step(a: BenchStepArgs) -> Result<()> {
         .collect();
     let clip = Features::new(a.channels, a.frames, data.clone())?;
     let mut trainer = Trainer::new(config, ModelSource::default(), &device)?;
+    // Resident memory after every step: the first ones allocate the optimizer state and the
+    // allocator's pools; over the second half of the run it must stay flat.
+    let mut rss = Vec::new();
     let train_ms = median_ms(a.iters, || {
         trainer.step(&clip)?;
+        rss.extend(peak_memory::rss_mib());
         Ok(())
     })?;
+    let growth = (rss.len() >= 3).then(|| rss[rss.len() - 1] - rss[rss.len() / 2]);
+    let train_peak = peak_memory::peak_rss_mib();
     let denoiser = NetworkDenoiser::new(&trainer.inference_model(), &device, 1);
     let x = FeatureBatch::new(1, a.channels, a.frames, data)?;
     let sample_ms = median_ms(a.iters, || {
@@ -77,6 +84,8 @@ fn step(a: BenchStepArgs) -> Result<()> {
         "backend": format!("{:?}", a.device),
         "train_step_ms": train_ms,
         "sample_step_ms_b1": sample_ms,
+        "train_peak_rss_mib": train_peak,
+        "train_rss_growth_mib": growth,
     });
     if a.json {
         println!("{res}");

@@ -9,7 +9,7 @@
 //! labels); GenMM's BVH files are re-encoded with the training layout and preprocessing.
 
 mod manifest;
-mod peak_memory;
+pub mod peak_memory;
 mod radar;
 mod tables;
 

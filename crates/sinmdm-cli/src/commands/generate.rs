@@ -159,8 +159,10 @@ pub fn run(args: GenerateArgs) -> Result<()> {
         eprintln!("preview: {}", preview.display());
     }
     eprintln!(
-        "wrote {} motion(s) of {frames} frames at {fps} fps ({:.2} s each) in {:.2} s: {}",
+        "wrote {} motion(s) of {frames} frames at {} fps ({:.2} s each) in {:.2} s: {}",
         clips.len(),
+        // 30.00012 (a 120.0005 fps capture decimated by 4) reads as 30.
+        (fps * 1000.0).round() / 1000.0,
         frames as f64 / fps,
         sample_s,
         paths

@@ -128,6 +128,12 @@ pub fn run(args: TrainArgs) -> Result<()> {
         if let Some(lr) = args.lr {
             config.lr = lr;
         }
+        if let Some(d) = args.ema {
+            config.ema = (d != 0.0).then_some(d);
+        }
+        if let Some(g) = args.lr_gamma {
+            config.lr_gamma = (g != 1.0).then_some(g);
+        }
         if let Some(n) = args.crop {
             config.crop = (n > 0).then_some(n);
         }
@@ -137,14 +143,19 @@ pub fn run(args: TrainArgs) -> Result<()> {
     };
     let cfg = trainer.config().clone();
     eprintln!(
-        "training: width {}, {} parameters, batch {}, {}, {} steps, lr {}",
+        "training: width {}, {} parameters, batch {}, {}, {} steps, lr {}{}{}",
         cfg.unet.model_channels,
         cfg.unet.num_params(),
         cfg.batch,
         cfg.crop
             .map_or("whole clip".to_string(), |n| format!("crops of {n} frames")),
         cfg.steps,
-        cfg.lr
+        cfg.lr,
+        cfg.lr_gamma
+            .map_or(String::new(), |g| format!(" × {g}^step")),
+        cfg.ema.map_or(String::new(), |d| format!(
+            ", weight average (EMA) decay {d}"
+        ))
     );
 
     let stop = Arc::new(AtomicBool::new(false));

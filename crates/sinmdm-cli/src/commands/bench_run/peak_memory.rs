@@ -1,12 +1,22 @@
 //! Peak resident memory of this process (Linux): `VmHWM` of `/proc/self/status`, reset between
 //! benchmark runs by writing `5` to `/proc/self/clear_refs`. Elsewhere both are no-ops (`None`).
 
-/// Peak resident set size so far, MiB; `None` where `/proc` is unavailable.
-pub fn peak_rss_mib() -> Option<f64> {
+/// A `/proc/self/status` field in MiB.
+fn status_mib(field: &str) -> Option<f64> {
     let status = std::fs::read_to_string("/proc/self/status").ok()?;
-    let line = status.lines().find(|l| l.starts_with("VmHWM:"))?;
+    let line = status.lines().find(|l| l.starts_with(field))?;
     let kib: f64 = line.split_whitespace().nth(1)?.parse().ok()?;
     Some(kib / 1024.0)
+}
+
+/// Peak resident set size so far, MiB; `None` where `/proc` is unavailable.
+pub fn peak_rss_mib() -> Option<f64> {
+    status_mib("VmHWM:")
+}
+
+/// Current resident set size, MiB; `None` where `/proc` is unavailable.
+pub fn rss_mib() -> Option<f64> {
+    status_mib("VmRSS:")
 }
 
 /// Resets the peak to the current resident size; returns whether that worked.
