@@ -112,13 +112,14 @@ impl TrainConfig {
 
     /// The CPU recipe, the CLI default: width 128, batch 16 random 64-frame crops (the
     /// receptive field is 23 frames, so a crop sees whole motifs at a fraction of the cost:
-    /// 4.9× more steps per second than whole 131-frame clips), 1,500 steps, lr 4e-4 constant,
-    /// dropout 0.5. About 10 minutes on a loaded 2-core CPU; the ablation behind it is in
-    /// `bench/results/fast_preset.md`.
+    /// 4.9× more steps per second than whole 131-frame clips), 4,000 steps (better than 1,500 on
+    /// every fidelity metric), lr 4e-4 constant, dropout 0.5, no weight average. About 5 minutes
+    /// on an idle 2-core CPU (12.7 steps/s), up to 13 when the machine is busy; the ablation
+    /// behind it is in `bench/results/fast_preset.md`.
     pub fn fast(channels: usize) -> Self {
         Self {
             unet: UNetConfig::paper(channels).with_width(128),
-            steps: 1_500,
+            steps: 4_000,
             batch: 16,
             lr: 4e-4,
             lr_gamma: None,
