@@ -113,9 +113,9 @@ impl TrainConfig {
     /// The CPU recipe, the CLI default: width 128, batch 16 random 64-frame crops (the
     /// receptive field is 23 frames, so a crop sees whole motifs at a fraction of the cost:
     /// 4.9× more steps per second than whole 131-frame clips), 4,000 steps (better than 1,500 on
-    /// every fidelity metric), lr 4e-4 constant, dropout 0.5, no weight average. About 5 minutes
-    /// on an idle 2-core CPU (12.7 steps/s), up to 13 when the machine is busy; the ablation
-    /// behind it is in `bench/results/fast_preset.md`.
+    /// every fidelity metric), lr 4e-4 constant, dropout 0.5, sampling from an exponential
+    /// average of the weights (decay 0.999; lowers the nearest-frame distance). 5–7 minutes on a
+    /// 2-core CPU (9–13 steps/s); the ablation behind it is in `bench/results/fast_preset.md`.
     pub fn fast(channels: usize) -> Self {
         Self {
             unet: UNetConfig::paper(channels).with_width(128),
@@ -128,7 +128,7 @@ impl TrainConfig {
             checkpoint_every: 500,
             smooth_weight: 0.0,
             crop: Some(64),
-            ema: None,
+            ema: Some(0.999),
         }
     }
 
