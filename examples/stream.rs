@@ -14,8 +14,7 @@
 use sinmdm::model::device::{DeviceKind, device};
 use sinmdm::model::sampler::SamplerKind;
 use sinmdm::model::train::{TrainConfig, Trainer};
-use sinmdm::motion::{bvh, units};
-use sinmdm::{Generator, MotionStream, PrepareOptions, StreamFrame, StreamOptions, prepare};
+use sinmdm::{Generator, MotionStream, PrepareOptions, StreamFrame, StreamOptions, prepare_bvh};
 use std::path::Path;
 use std::time::{Duration, Instant};
 
@@ -27,15 +26,7 @@ const SECONDS: f64 = 20.0;
 /// Trains a tiny model on the shipped Quaternius walk loop, in memory.
 fn tiny_model(device: &burn::prelude::Device) -> Result<Generator, Box<dyn std::error::Error>> {
     let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("data/quaternius_human-Walk_Loop.bvh");
-    let (motion, _) = bvh::read_file(&path, &Default::default())?;
-    let (clip, conversion, _) = units::to_clip(&motion, &Default::default())?;
-    let data = prepare(
-        &motion,
-        &clip,
-        &conversion,
-        "walk",
-        &PrepareOptions::default(),
-    )?;
+    let data = prepare_bvh(&path, &PrepareOptions::default())?;
     let mut config = TrainConfig::tiny(data.features.channels());
     config.steps = 300;
     eprintln!(

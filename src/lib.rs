@@ -22,7 +22,7 @@ pub mod stream;
 
 pub use pipeline::{
     BvhTemplate, Error, GenerateOptions, Generator, MotionMeta, PrepareOptions, Result,
-    TrainingData, features_from_model, features_to_model, prepare, source_hash,
+    TrainingData, features_from_model, features_to_model, prepare, prepare_bvh, source_hash,
 };
 pub use sinmdm_model as model;
 pub use sinmdm_motion as motion;

@@ -186,6 +186,24 @@ pub fn features_from_model(f: &ModelFeatures) -> Result<MotionFeatures> {
     Ok(MotionFeatures::new(data, frames, c)?)
 }
 
+/// Reads a BVH file with the default conversion (detected units, up axis and T-pose trim) and
+/// prepares it for training, named after the file stem: the whole path from a file to
+/// [`TrainingData`] in one call, for engines that train in-process.
+///
+/// ```no_run
+/// let data = sinmdm::prepare_bvh("walk.bvh".as_ref(), &Default::default())?;
+/// println!("{} channels × {} frames", data.features.channels(), data.features.frames());
+/// # Ok::<(), sinmdm::Error>(())
+/// ```
+pub fn prepare_bvh(path: &Path, opts: &PrepareOptions) -> Result<TrainingData> {
+    let (motion, _) = sinmdm_motion::bvh::read_file(path, &Default::default())?;
+    let (clip, conversion, _) = units::to_clip(&motion, &Default::default())?;
+    let name = path
+        .file_stem()
+        .map_or_else(|| "clip".to_string(), |s| s.to_string_lossy().into_owned());
+    prepare(&motion, &clip, &conversion, &name, opts)
+}
+
 /// Resamples and encodes a clip (already in metres, Y-up) for training.
 pub fn prepare(
     motion: &Motion,

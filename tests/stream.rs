@@ -7,8 +7,8 @@
 use sinmdm::model::device::{DeviceKind, device};
 use sinmdm::model::sampler::SamplerKind;
 use sinmdm::model::train::{TrainConfig, Trainer};
-use sinmdm::motion::{Clip, bvh, fk, units};
-use sinmdm::{Generator, MotionStream, PrepareOptions, StreamOptions, prepare};
+use sinmdm::motion::{Clip, fk};
+use sinmdm::{Generator, MotionStream, PrepareOptions, StreamOptions, prepare_bvh};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
@@ -21,16 +21,7 @@ fn walk_loop() -> PathBuf {
 /// model decodes it (at the model frame rate).
 fn tiny_generator(steps: usize) -> (Generator, Clip) {
     let path = walk_loop();
-    let (motion, _) = bvh::read_file(&path, &Default::default()).unwrap();
-    let (clip, conversion, _) = units::to_clip(&motion, &Default::default()).unwrap();
-    let data = prepare(
-        &motion,
-        &clip,
-        &conversion,
-        "walk",
-        &PrepareOptions::default(),
-    )
-    .unwrap();
+    let data = prepare_bvh(&path, &PrepareOptions::default()).unwrap();
     let dev = device(DeviceKind::Flex).unwrap();
     let mut config = TrainConfig::tiny(data.features.channels());
     config.steps = steps;

@@ -11,24 +11,15 @@
 use criterion::{Criterion, criterion_group};
 use sinmdm::model::device::{DeviceKind, device};
 use sinmdm::model::train::{TrainConfig, Trainer};
-use sinmdm::motion::{bvh, units};
-use sinmdm::{GenerateOptions, Generator, MotionStream, PrepareOptions, StreamOptions, prepare};
+use sinmdm::{
+    GenerateOptions, Generator, MotionStream, PrepareOptions, StreamOptions, prepare_bvh,
+};
 use std::path::Path;
 use std::time::{Duration, Instant};
 
 fn walk_generator() -> Generator {
     let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("data/cmu_12_01_walk.bvh");
-    let (motion, _) = bvh::read_file(&path, &Default::default()).expect("the shipped clip parses");
-    let (clip, conversion, _) =
-        units::to_clip(&motion, &Default::default()).expect("the shipped clip converts");
-    let data = prepare(
-        &motion,
-        &clip,
-        &conversion,
-        "walk",
-        &PrepareOptions::default(),
-    )
-    .expect("the shipped clip encodes");
+    let data = prepare_bvh(&path, &PrepareOptions::default()).expect("the shipped clip encodes");
     let dev = device(DeviceKind::Flex).expect("the flex backend is compiled in");
     let config = TrainConfig::fast(data.features.channels());
     let trainer = Trainer::new(config, data.source(None), &dev).expect("valid recipe");
