@@ -6,7 +6,10 @@
 //!
 //! The average is kept on the host, one `Vec<f32>` per parameter in module visit order (the
 //! order in which [`Module::visit`] and [`Module::map`] walk the network), and stored in
-//! checkpoints as one little-endian f32 blob, so a resumed run continues it exactly.
+//! checkpoints as one little-endian f32 blob, so a resumed run continues it exactly. The update
+//! reads every parameter back each step: a memory copy on the CPU backend (1.4 M floats at the
+//! fast width), but a device→host sync per parameter on a GPU, where an on-device average would
+//! be the better design.
 
 use burn::module::{Module, ModuleMapper, ModuleVisitor, Param};
 use burn::prelude::*;
@@ -44,11 +47,6 @@ impl Ema {
             decay,
             values: parameters(model),
         }
-    }
-
-    /// The configured decay d.
-    pub fn decay(&self) -> f64 {
-        self.decay
     }
 
     /// The decay used after optimizer step `step` (1-based: the count of steps done).

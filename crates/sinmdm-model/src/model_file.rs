@@ -153,13 +153,8 @@ impl ModelFile {
         let mut model = raw.load_model(device, false)?;
         // A checkpoint holds the raw weights; sample it the way its finished model would be.
         if raw.header.kind == FileKind::Checkpoint
-            && let Some(decay) = raw.header.model.train.as_ref().and_then(|t| t.ema)
+            && let Some(ema) = raw.weight_average(&model)?
         {
-            let blob = raw
-                .blob(EMA_TENSOR)?
-                .ok_or_else(|| corrupt(path, "the weight average is missing"))?;
-            let ema = crate::ema::Ema::from_bytes(decay, &blob, &model)
-                .map_err(|e| corrupt(path, e.to_string()))?;
             model = ema.apply(model);
         }
         Ok((raw.header.model, model))
@@ -371,6 +366,19 @@ impl RawFile {
     }
 
     /// The bytes of the U8 blob `name`, if present.
+    /// A checkpoint's weight average for `model`, when its recipe keeps one.
+    pub(crate) fn weight_average(&self, model: &UNet) -> Result<Option<crate::ema::Ema>> {
+        let Some(decay) = self.header.model.train.as_ref().and_then(|t| t.ema) else {
+            return Ok(None);
+        };
+        let blob = self
+            .blob(EMA_TENSOR)?
+            .ok_or_else(|| corrupt(&self.path, "the weight average is missing"))?;
+        crate::ema::Ema::from_bytes(decay, &blob, model)
+            .map(Some)
+            .map_err(|e| corrupt(&self.path, e.to_string()))
+    }
+
     pub(crate) fn blob(&self, name: &str) -> Result<Option<Vec<u8>>> {
         let st = self.tensors()?;
         match st.tensor(name) {

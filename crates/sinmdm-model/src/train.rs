@@ -114,8 +114,8 @@ impl TrainConfig {
     /// receptive field is 23 frames, so a crop sees whole motifs at a fraction of the cost:
     /// 4.9× more steps per second than whole 131-frame clips), 4,000 steps (better than 1,500 on
     /// every fidelity metric), lr 4e-4 constant, dropout 0.5, sampling from an exponential
-    /// average of the weights (decay 0.999; lowers the nearest-frame distance). 5–7 minutes on a
-    /// 2-core CPU (9–13 steps/s); the ablation behind it is in `bench/results/fast_preset.md`.
+    /// average of the weights (decay 0.999; lowers the nearest-frame distance). 5–8 minutes on a
+    /// 2-core CPU (8–13 steps/s measured); the ablation behind it is in `bench/results/fast_preset.md`.
     pub fn fast(channels: usize) -> Self {
         Self {
             unet: UNetConfig::paper(channels).with_width(128),
@@ -530,15 +530,7 @@ impl Trainer {
         let optim = optimizer()
             .from_bytes(Bytes::from_bytes_vec(blob))
             .map_err(|e| corrupt(&format!("unreadable optimizer state: {e}")))?;
-        let ema = match config.ema {
-            None => None,
-            Some(d) => {
-                let blob = raw
-                    .blob(EMA_TENSOR)?
-                    .ok_or_else(|| corrupt("the weight average is missing"))?;
-                Some(Ema::from_bytes(d, &blob, &model).map_err(|e| corrupt(&e.to_string()))?)
-            }
-        };
+        let ema = raw.weight_average(&model)?;
         Ok(Self {
             ema,
             source: raw.header.model.source.clone(),
