@@ -209,6 +209,17 @@ pub struct TrainArgs {
     /// Train on random crops of N frames (default: the preset's; `0` = the whole clip).
     #[arg(long)]
     pub crop: Option<usize>,
+    /// Dropout probability inside the residual blocks (default: the preset's).
+    #[arg(long)]
+    pub dropout: Option<f64>,
+    /// Random temporal resize of the clip per step (×U(0.75, 1.25), the reference's
+    /// augmentation): `on` or `off` (default: the preset's). Off keeps the clip's own tempo.
+    #[arg(long, value_name = "on|off", value_parser = parse_on_off)]
+    pub augment: Option<bool>,
+    /// Loss weighting over t: weight each timestep's x0 loss by min(SNR, γ) (Min-SNR-γ, e.g. 5;
+    /// default: the preset's, uniform; `0` = uniform).
+    #[arg(long, value_name = "GAMMA")]
+    pub min_snr: Option<f64>,
     /// Model frame rate: a number or `native`.
     #[arg(long, default_value = "30")]
     pub fps: String,
@@ -622,4 +633,13 @@ pub struct HarmonizeArgs {
     /// How the content is read (default: the model's units and axes).
     #[command(flatten)]
     pub clip_args: ClipArgs,
+}
+
+/// `on`/`off` (also `true`/`false`, `yes`/`no`, `1`/`0`).
+fn parse_on_off(v: &str) -> Result<bool, String> {
+    match v.to_ascii_lowercase().as_str() {
+        "on" | "true" | "yes" | "1" => Ok(true),
+        "off" | "false" | "no" | "0" => Ok(false),
+        _ => Err(format!("expected `on` or `off`, got `{v}`")),
+    }
 }

@@ -69,6 +69,11 @@ pub struct TrainConfig {
     /// model (see [`crate::ema`]); `None` (the reference) samples the raw weights.
     #[serde(default)]
     pub ema: Option<f64>,
+    /// Loss weighting over t: `Some(γ)` weights each item's x0 loss by `min(SNR(t), γ)` (the
+    /// Min-SNR-γ strategy of Hang et al. 2023, written for x0 prediction), normalised so that
+    /// the weights average 1 over t; `None` (the reference) weights every t alike.
+    #[serde(default)]
+    pub min_snr: Option<f64>,
 }
 
 impl TrainConfig {
@@ -87,6 +92,7 @@ impl TrainConfig {
             smooth_weight: 0.0,
             crop: None,
             ema: None,
+            min_snr: None,
         }
     }
 
@@ -107,6 +113,7 @@ impl TrainConfig {
             smooth_weight: 0.0,
             crop: None,
             ema: None,
+            min_snr: None,
         }
     }
 
@@ -129,6 +136,7 @@ impl TrainConfig {
             smooth_weight: 0.0,
             crop: Some(64),
             ema: Some(0.999),
+            min_snr: None,
         }
     }
 
@@ -162,6 +170,13 @@ impl TrainConfig {
         {
             return Err(Error::Config(format!(
                 "ema (the weight-average decay) must lie in (0, 1), got {d}"
+            )));
+        }
+        if let Some(g) = self.min_snr
+            && !(g.is_finite() && g > 0.0)
+        {
+            return Err(Error::Config(format!(
+                "min_snr (the loss weighting's γ) must be positive, got {g}"
             )));
         }
         if let Some(c) = self.crop
@@ -218,6 +233,19 @@ pub fn loss_per_item(x0: Tensor<3>, pred: Tensor<3>) -> Tensor<1> {
         .reshape([b, c * f])
         .mean_dim(1)
         .reshape([b])
+}
+
+/// The Min-SNR-γ weight of each timestep for an x0 loss, `min(SNR(t), γ)` with
+/// `SNR = ᾱ/(1 − ᾱ)`, scaled so that the weights average 1 over all timesteps (so the learning
+/// rate keeps its meaning).
+pub fn min_snr_weights(schedule: &Schedule, gamma: f64) -> Vec<f64> {
+    let w: Vec<f64> = schedule
+        .alphas_cumprod
+        .iter()
+        .map(|&a| (a / (1.0 - a)).min(gamma))
+        .collect();
+    let mean = w.iter().sum::<f64>() / w.len() as f64;
+    w.into_iter().map(|v| v / mean).collect()
 }
 
 /// The trainer state of a checkpoint (besides weights and optimizer).
@@ -397,7 +425,15 @@ impl Trainer {
             &self.device,
         );
         let pred = self.model.forward(x_t, t);
-        let loss = loss_per_item(x0, pred).mean();
+        let per_item = loss_per_item(x0, pred);
+        let loss = match self.config.min_snr {
+            None => per_item.mean(),
+            Some(gamma) => {
+                let table = min_snr_weights(&self.schedule, gamma);
+                let w: Vec<f32> = steps.iter().map(|&s| table[s] as f32).collect();
+                (per_item * Tensor::<1>::from_data(TensorData::new(w, [b]), &self.device)).mean()
+            }
+        };
         let value = loss.clone().into_scalar::<f32>();
         if !value.is_finite() {
             return Err(Error::Invalid(format!(
@@ -575,6 +611,25 @@ mod tests {
         let e = cfg.validate().unwrap_err();
         assert!(matches!(e, Error::Unsupported(_)), "{e}");
         cfg.smooth_weight = -1.0;
+        assert!(matches!(cfg.validate(), Err(Error::Config(_))));
+    }
+
+    #[test]
+    fn min_snr_weights_cap_the_clean_end_and_average_one() {
+        let schedule = Schedule::paper();
+        let w = min_snr_weights(&schedule, 5.0);
+        assert_eq!(w.len(), DIFFUSION_STEPS);
+        let mean = w.iter().sum::<f64>() / w.len() as f64;
+        assert!((mean - 1.0).abs() < 1e-12, "mean {mean}");
+        // SNR falls with t, so the weights never rise; small t sit on the cap γ, large t → 0.
+        assert!(w.windows(2).all(|p| p[1] <= p[0]));
+        assert_eq!(w[0], w[100]);
+        assert!(w[999] < 1e-3 * w[0], "w(999) = {}", w[999]);
+        // The cap binds where ᾱ/(1 − ᾱ) > 5, i.e. ᾱ > 5/6: the first ~26 % of the cosine steps.
+        let capped = w.iter().filter(|&&v| v == w[0]).count();
+        assert!((200..320).contains(&capped), "{capped} capped steps");
+        let mut cfg = TrainConfig::tiny(6);
+        cfg.min_snr = Some(0.0);
         assert!(matches!(cfg.validate(), Err(Error::Config(_))));
     }
 

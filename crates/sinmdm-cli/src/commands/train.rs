@@ -137,6 +137,18 @@ pub fn run(args: TrainArgs) -> Result<()> {
         if let Some(n) = args.crop {
             config.crop = (n > 0).then_some(n);
         }
+        if let Some(p) = args.dropout {
+            if !(0.0..1.0).contains(&p) {
+                bail!("--dropout must lie in [0, 1), got {p}");
+            }
+            config.unet.dropout = p;
+        }
+        if let Some(a) = args.augment {
+            config.augment = a;
+        }
+        if let Some(g) = args.min_snr {
+            config.min_snr = (g != 0.0).then_some(g);
+        }
         config.seed = args.seed;
         config.checkpoint_every = args.checkpoint_every;
         Trainer::new(config, data.source(Some(source_hash(&bytes))), &device)?
@@ -156,6 +168,13 @@ pub fn run(args: TrainArgs) -> Result<()> {
         cfg.ema.map_or(String::new(), |d| format!(
             ", weight average (EMA) decay {d}"
         ))
+    );
+    eprintln!(
+        "          dropout {}, tempo augmentation {}, loss weighting over t: {}",
+        cfg.unet.dropout,
+        if cfg.augment { "on" } else { "off" },
+        cfg.min_snr
+            .map_or("uniform".to_string(), |g| format!("min(SNR, {g})"))
     );
 
     let stop = Arc::new(AtomicBool::new(false));
