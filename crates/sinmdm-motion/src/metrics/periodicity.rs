@@ -10,6 +10,14 @@
 //! * A channel whose curve is constant (e.g. a still sample channel) scores 0.
 //! * Score range [−1, 1]: the GT against itself gives exactly 1, a static pose 0 and white
 //!   noise ≈ 0.
+//!
+//! The second reading METRICS.md allows, [`Periodicity::at_period`], is the sample's own
+//! autocorrelation at the GT's dominant period (the figures quoted there — GT 0.93, GenMM 0.41,
+//! 10-minute SinMDM 0.1–0.2 — are of this kind). The period `P` is the lag of the highest value of
+//! the GT's variance-weighted mean autocorrelation curve after that curve's first local minimum
+//! (so the trivial peak at lag 0 and its shoulder do not count); the score is the
+//! variance-weighted mean over channels of the sample's `r_c(P)`. The GT scores its own curve's
+//! height at `P` (not 1), a static pose 0.
 
 use rayon::prelude::*;
 
@@ -21,6 +29,7 @@ pub struct PeriodicityReference {
     curves: Vec<Vec<f64>>,
     weights: Vec<f64>,
     max_lag: usize,
+    period: Option<usize>,
 }
 
 /// Periodicity of one sample.
@@ -32,6 +41,9 @@ pub struct Periodicity {
     pub per_channel: Vec<f64>,
     /// The largest lag compared.
     pub max_lag: usize,
+    /// The variance-weighted mean of the sample's autocorrelation at the GT's dominant period
+    /// (None when the GT curve has no peak after its first minimum within `max_lag`).
+    pub at_period: Option<f64>,
 }
 
 /// The normalized autocorrelation `r(1) … r(max_lag)` of one series (all 0 for a constant
@@ -111,11 +123,24 @@ impl PeriodicityReference {
                 "the GT does not move (all channels constant)".into(),
             ));
         }
+        let period = dominant_period(&weighted_curve(&curves, &weights));
         Ok(Self {
             curves,
             weights,
             max_lag,
+            period,
         })
+    }
+
+    /// The GT's dominant period in frames (see the module doc), if it has one within `max_lag`.
+    pub fn period(&self) -> Option<usize> {
+        self.period
+    }
+
+    /// The GT's own variance-weighted mean autocorrelation at its dominant period.
+    pub fn gt_at_period(&self) -> Option<f64> {
+        let p = self.period?;
+        Some(weighted_curve(&self.curves, &self.weights)[p - 1])
     }
 
     /// The largest lag compared.
@@ -152,6 +177,14 @@ impl PeriodicityReference {
             })
             .collect();
         let total: f64 = self.weights.iter().sum();
+        let at_period = self.period.map(|p| {
+            (0..sample.dim())
+                .into_par_iter()
+                .filter(|&c| self.weights[c] > 0.0)
+                .map(|c| self.weights[c] * autocorrelation(&sample.channel(c), p)[p - 1])
+                .sum::<f64>()
+                / total
+        });
         let score = per_channel
             .iter()
             .zip(&self.weights)
@@ -162,8 +195,37 @@ impl PeriodicityReference {
             score,
             per_channel,
             max_lag: self.max_lag,
+            at_period,
         })
     }
+}
+
+/// `Σ_c w_c r_c(τ) / Σ_c w_c` for τ = 1 ..= max_lag.
+fn weighted_curve(curves: &[Vec<f64>], weights: &[f64]) -> Vec<f64> {
+    let total: f64 = weights.iter().sum();
+    let len = curves.first().map_or(0, Vec::len);
+    (0..len)
+        .map(|i| {
+            curves
+                .iter()
+                .zip(weights)
+                .map(|(c, w)| w * c[i])
+                .sum::<f64>()
+                / total
+        })
+        .collect()
+}
+
+/// The lag (1-based) of the curve's highest value after its first local minimum; None if the
+/// curve falls all the way to `max_lag` or never rises again.
+fn dominant_period(curve: &[f64]) -> Option<usize> {
+    let first_min = (1..curve.len().saturating_sub(1))
+        .find(|&i| curve[i] <= curve[i - 1] && curve[i] < curve[i + 1])?;
+    let (best, _) = curve[first_min + 1..]
+        .iter()
+        .enumerate()
+        .max_by(|a, b| a.1.total_cmp(b.1))?;
+    Some(first_min + 1 + best + 1)
 }
 
 /// Periodicity of `sample` against `gt`, with `max_lag` defaulting to `min(M, L) / 2`.
@@ -190,6 +252,40 @@ mod tests {
         assert!((r[19] - 1.0).abs() < 0.02, "r(20) = {}", r[19]);
         assert!((r[9] + 1.0).abs() < 0.02, "r(10) = {}", r[9]);
         assert_eq!(autocorrelation(&[2.0; 50], 5), vec![0.0; 5]);
+    }
+
+    #[test]
+    fn at_period_finds_the_gait_period() {
+        // A 30-frame "gait" (fundamental + harmonic) on 4 channels, 150 frames.
+        let gt = Features::from_fn(150, 4, |t, c| {
+            let ph = t as f32 * std::f32::consts::TAU / 30.0 + c as f32;
+            ph.sin() + 0.4 * (2.0 * ph).cos()
+        })
+        .unwrap();
+        let r = PeriodicityReference::new(&gt, 75).unwrap();
+        assert_eq!(r.period(), Some(30));
+        let own = r.gt_at_period().unwrap();
+        // An exact 30-frame cycle: r(30) is 1 up to the unbiased lag average.
+        assert!((own - 1.0).abs() < 0.02, "GT at its period {own}");
+        // The same gait at another tempo scores low at the GT's period; a re-cut at a cycle
+        // boundary keeps it; a still pose scores 0.
+        let fast = Features::from_fn(300, 4, |t, c| {
+            let ph = t as f32 * std::f32::consts::TAU / 20.0 + c as f32;
+            ph.sin() + 0.4 * (2.0 * ph).cos()
+        })
+        .unwrap();
+        let same = Features::concat(&[&gt, &gt]).unwrap();
+        let still = Features::from_fn(300, 4, |_, c| c as f32).unwrap();
+        let at = |s: &Features| r.score(s).unwrap().at_period.unwrap();
+        assert!(at(&same) > 0.85, "{}", at(&same));
+        assert!(at(&fast) < 0.0, "{}", at(&fast));
+        assert_eq!(at(&still), 0.0);
+        // No period: a monotone drift never comes back.
+        let drift = Features::from_fn(150, 2, |t, c| (t * (c + 1)) as f32).unwrap();
+        assert_eq!(
+            PeriodicityReference::new(&drift, 75).unwrap().period(),
+            None
+        );
     }
 
     #[test]

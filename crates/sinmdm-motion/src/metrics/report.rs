@@ -52,6 +52,8 @@ pub mod metric_names {
     pub const SCALED_COVERAGE: &str = "scaled_coverage";
     /// Autocorrelation similarity to the GT (1 = same rhythm).
     pub const PERIODICITY: &str = "periodicity";
+    /// The sample's autocorrelation at the GT's dominant period (the GT scores its own height).
+    pub const PERIODICITY_AT_PERIOD: &str = "periodicity_at_period";
     /// Median per-channel range ratio (1 = same amplitude).
     pub const RANGE_RATIO: &str = "range_ratio";
     /// Median second-difference energy ratio (1 = same smoothness).
@@ -260,6 +262,7 @@ struct SampleValues {
     coverage_fixed: f64,
     scaled_coverage: Option<f64>,
     periodicity: Option<f64>,
+    periodicity_at_period: Option<f64>,
     range_ratio: Option<f64>,
     jitter_ratio: Option<f64>,
     contact_invalid: Option<f64>,
@@ -323,9 +326,10 @@ pub fn evaluate(gt: &Features, samples: &[Features], opts: &EvalOptions) -> Resu
     if opts.fidelity {
         report.insert(k::NEAREST_FRAME, col(&|v| v.nearest_frame));
         report.insert(k::COVERAGE_FIXED, col(&|v| 100.0 * v.coverage_fixed));
-        let optional: [OptionalColumn; 5] = [
+        let optional: [OptionalColumn; 6] = [
             (k::SCALED_COVERAGE, |v| v.scaled_coverage.map(|c| 100.0 * c)),
             (k::PERIODICITY, |v| v.periodicity),
+            (k::PERIODICITY_AT_PERIOD, |v| v.periodicity_at_period),
             (k::RANGE_RATIO, |v| v.range_ratio),
             (k::JITTER_RATIO, |v| v.jitter_ratio),
             (k::CONTACT_INVALID, |v| v.contact_invalid),
@@ -463,8 +467,18 @@ fn gt_side(gt: &Features, l_min: usize, opts: &EvalOptions, report: &mut EvalRep
         report.set_info("scaled_coverage_tau", opts.scaled_coverage_q * s.median);
     }
     report.set_info("coverage_fixed_tau", FIXED_TAU);
-    if periodicity.is_some() {
+    if let Some(p) = &periodicity {
         report.set_info("periodicity_max_lag", max_lag);
+        match (p.period(), p.gt_at_period()) {
+            (Some(period), Some(own)) => {
+                report.set_info("periodicity_period", period);
+                report.set_info("gt_periodicity_at_period", own);
+            }
+            _ => report.add_note(format!(
+                "{} left out: the GT's autocorrelation has no peak within {max_lag} frames",
+                metric_names::PERIODICITY_AT_PERIOD
+            )),
+        }
     }
     GtSide {
         self_scale,
@@ -493,9 +507,12 @@ fn sample_values(
         ),
         None => None,
     };
-    let periodicity = match &side.periodicity {
-        Some(p) => Some(p.score(sample)?.score),
-        None => None,
+    let (periodicity, periodicity_at_period) = match &side.periodicity {
+        Some(p) => {
+            let score = p.score(sample)?;
+            (Some(score.score), score.at_period)
+        }
+        None => (None, None),
     };
     let range_ratio = if side.range_ok {
         Some(range_ratio(gt, sample)?.median)
@@ -519,6 +536,7 @@ fn sample_values(
         coverage_fixed,
         scaled_coverage,
         periodicity,
+        periodicity_at_period,
         range_ratio,
         jitter_ratio,
         contact_invalid,
