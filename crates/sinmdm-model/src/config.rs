@@ -131,9 +131,58 @@ impl UNetConfig {
     }
 }
 
+impl UNetConfig {
+    /// Multiply-adds of one forward pass that grow with the frame count, per frame: every
+    /// convolution and projection, plus the QnA window logits and weighted sums (GroupNorm, SiLU
+    /// and the other elementwise work are not counted: they are memory-bound, not arithmetic).
+    pub fn forward_macs_per_frame(&self) -> usize {
+        let (c, w) = (self.in_channels, self.model_channels);
+        let resblock = |cin: usize| 3 * cin * w + 3 * w * w + if cin != w { cin * w } else { 0 };
+        // Key, value and output projections; logits q·k and the weighted value sum over the window.
+        let qna = 3 * w * w + 2 * WINDOW * w;
+        3 * c * w + resblock(w) + resblock(w) + resblock(2 * w) + 3 * qna + 3 * w * c
+    }
+
+    /// Multiply-adds of one forward pass per batch item that do not depend on the frame count:
+    /// the timestep embedding MLP and the three ResBlocks' scale-shift projections.
+    pub fn forward_macs_per_item(&self) -> usize {
+        let (w, e) = (self.model_channels, self.time_embed_dim);
+        w * e + e * e + 3 * e * 2 * w
+    }
+
+    /// Floating-point operations (2 per multiply-add) of one forward pass over `batch` × `frames`.
+    pub fn forward_flops(&self, batch: usize, frames: usize) -> f64 {
+        2.0 * batch as f64
+            * (frames as f64 * self.forward_macs_per_frame() as f64
+                + self.forward_macs_per_item() as f64)
+    }
+
+    /// Floating-point operations of one training step (forward, then the backward pass's two
+    /// products per layer — input and weight gradients — except the input gradient of the first
+    /// convolution, whose input is data). The optimizer's elementwise update is not counted.
+    pub fn train_step_flops(&self, batch: usize, frames: usize) -> f64 {
+        let first_conv_dx =
+            2.0 * (batch * frames * 3 * self.in_channels * self.model_channels) as f64;
+        3.0 * self.forward_flops(batch, frames) - first_conv_dx
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn paper_flop_count() {
+        let p = UNetConfig::paper(174);
+        // Per frame: input conv 133,632; ResBlocks 393,216 + 393,216 + 720,896; QnA 3 × 198,144;
+        // output conv 133,632 (MODEL.md §2.2 shapes).
+        assert_eq!(p.forward_macs_per_frame(), 2_369_024);
+        assert_eq!(p.forward_macs_per_item(), 1_310_720 + 1_572_864);
+        let fwd = p.forward_flops(64, 128);
+        assert!((fwd / 1e9 - 39.1832).abs() < 1e-3, "{fwd}");
+        let train = p.train_step_flops(64, 128);
+        assert!((train / 1e9 - 115.3601).abs() < 1e-3, "{train}");
+    }
 
     #[test]
     fn paper_param_count() {

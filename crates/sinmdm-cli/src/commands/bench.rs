@@ -43,7 +43,7 @@ fn step(a: BenchStepArgs) -> Result<()> {
     unet.dropout = 0.0;
     let params = unet.num_params();
     let config = TrainConfig {
-        unet,
+        unet: unet.clone(),
         batch: a.batch,
         augment: false,
         checkpoint_every: 0,
@@ -71,6 +71,23 @@ fn step(a: BenchStepArgs) -> Result<()> {
         denoiser.predict_x0(&x, 500)?;
         Ok(())
     })?;
+    // The arithmetic roofline: one large matrix product of the shape that dominates the step
+    // (a k=3 convolution as a GEMM, [B·F, 3·W] × [3·W, W]) on the same device. A step cannot
+    // run faster than its FLOPs at this rate, whatever the kernels around the products do.
+    let gemm_ms = {
+        use burn::tensor::{Distribution, Tensor};
+        let (m, k, n) = (a.batch * a.frames, 3 * a.width, a.width);
+        let lhs = Tensor::<2>::random([m, k], Distribution::Default, &device);
+        let rhs = Tensor::<2>::random([k, n], Distribution::Default, &device);
+        median_ms(a.iters, || {
+            let _ = lhs.clone().matmul(rhs.clone()).into_data();
+            Ok(())
+        })?
+    };
+    let gemm_flops = 2.0 * (a.batch * a.frames * 3 * a.width * a.width) as f64;
+    let train_flops = unet.train_step_flops(a.batch, a.frames);
+    let sample_flops = unet.forward_flops(1, a.frames);
+    let gflops = |flops: f64, ms: f64| flops / ms / 1e6;
     let threads = std::thread::available_parallelism()
         .map(|n| n.get())
         .unwrap_or(1);
@@ -86,6 +103,12 @@ fn step(a: BenchStepArgs) -> Result<()> {
         "sample_step_ms_b1": sample_ms,
         "train_peak_rss_mib": train_peak,
         "train_rss_growth_mib": growth,
+        "train_step_gflop": train_flops / 1e9,
+        "train_gflops_per_s": gflops(train_flops, train_ms),
+        "sample_gflops_per_s": gflops(sample_flops, sample_ms),
+        "gemm_shape": [a.batch * a.frames, 3 * a.width, a.width],
+        "gemm_gflops_per_s": gflops(gemm_flops, gemm_ms),
+        "train_floor_ms_at_gemm_rate": train_flops / gflops(gemm_flops, gemm_ms) / 1e6,
     });
     if a.json {
         println!("{res}");
