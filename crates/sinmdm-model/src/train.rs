@@ -119,24 +119,29 @@ impl TrainConfig {
 
     /// The CPU recipe, the CLI default: width 128, batch 16 random 64-frame crops (the
     /// receptive field is 23 frames, so a crop sees whole motifs at a fraction of the cost:
-    /// 4.9× more steps per second than whole 131-frame clips), 4,000 steps (better than 1,500 on
-    /// every fidelity metric), lr 4e-4 constant, dropout 0.5, sampling from an exponential
-    /// average of the weights (decay 0.999; lowers the nearest-frame distance). 5–8 minutes on a
-    /// 2-core CPU (8–13 steps/s measured); the ablation behind it is in `bench/results/fast_preset.md`.
+    /// 4.9× more steps per second than whole 131-frame clips), 4,000 steps, lr 4e-4 constant,
+    /// sampling from an exponential average of the weights (decay 0.999), and three changes
+    /// from the reference found by the ablation in `bench/results/fast_preset.md`: dropout 0.1
+    /// (0.5 under-fits in 4,000 steps), no tempo augmentation (the clip's own tempo) and
+    /// Min-SNR-5 loss weighting over t. Against the previous recipe (dropout 0.5, augmentation,
+    /// uniform t) the nearest-frame distance falls from 0.207 to 0.171 and contact values
+    /// outside [0, 1] from 9 % to 1 %. 5–12 minutes on a 2-core CPU (6–13 steps/s measured).
     pub fn fast(channels: usize) -> Self {
+        let mut unet = UNetConfig::paper(channels).with_width(128);
+        unet.dropout = 0.1;
         Self {
-            unet: UNetConfig::paper(channels).with_width(128),
+            unet,
             steps: 4_000,
             batch: 16,
             lr: 4e-4,
             lr_gamma: None,
-            augment: true,
+            augment: false,
             seed: 10,
             checkpoint_every: 500,
             smooth_weight: 0.0,
             crop: Some(64),
             ema: Some(0.999),
-            min_snr: None,
+            min_snr: Some(5.0),
         }
     }
 
@@ -602,6 +607,14 @@ mod tests {
         assert!((p.lr_at(20_000) - 6.70e-5).abs() < 5e-8);
         assert!((p.lr_at(60_000) - 3.01e-5).abs() < 5e-8);
         assert_eq!(TrainConfig::tiny(3).lr_at(100), 2e-3);
+        // The CPU preset of the ablation (bench/results/fast_preset.md, run e9).
+        let f = TrainConfig::fast(174);
+        assert_eq!((f.unet.model_channels, f.batch, f.steps), (128, 16, 4_000));
+        assert_eq!(
+            (f.unet.dropout, f.augment, f.min_snr),
+            (0.1, false, Some(5.0))
+        );
+        assert_eq!((f.crop, f.ema), (Some(64), Some(0.999)));
     }
 
     #[test]
