@@ -82,16 +82,19 @@ impl UNet {
             config.time_embed_dim,
             config.groups,
         );
-        let res = |cin: usize| ResBlock::new(cin, w, e, g, config.dropout, device);
+        let res = |cin: usize, dilation: usize| {
+            ResBlock::new(cin, w, e, g, config.dropout, dilation, device)
+        };
+        let [d0, d1, d2] = config.dilations;
         let attn = || QnaBlock::new(config.num_heads, config.head_dim, g, device);
         Self {
             time_embed: TimestepEmbedding::new(w, e, device),
             input_conv: torch_conv(c, w, 3, device),
-            in1_res: res(w),
+            in1_res: res(w, d0),
             in1_attn: attn(),
-            out0_res: res(w),
+            out0_res: res(w, d1),
             out0_attn: attn(),
-            out1_res: res(2 * w),
+            out1_res: res(2 * w, d2),
             out1_attn: attn(),
             out_norm: group_norm(g, w, device),
             out_conv: zero_conv(w, c, 3, device),
@@ -316,6 +319,7 @@ mod tests {
         let grads = loss.backward();
         struct Check<'a> {
             grads: &'a burn::tensor::Gradients,
+            connected: usize,
             with_grad: usize,
             total: usize,
         }
@@ -325,6 +329,7 @@ mod tests {
                 if let Some(g) = p.val().grad(self.grads) {
                     let g = g.into_data().try_into_vec::<f32>().unwrap();
                     assert!(g.iter().all(|v| v.is_finite()));
+                    self.connected += 1;
                     if g.iter().any(|&v| v != 0.0) {
                         self.with_grad += 1;
                     }
@@ -333,12 +338,21 @@ mod tests {
         }
         let mut check = Check {
             grads: &grads,
+            connected: 0,
             with_grad: 0,
             total: 0,
         };
         net.visit(&mut check);
         assert_eq!(check.total, 72);
-        // rpe and Wk_bias start at 0 but still get gradients; every tensor must receive one.
-        assert_eq!(check.with_grad, 72);
+        // Every tensor is in the graph and gets a gradient tensor.
+        assert_eq!(check.connected, 72);
+        // All of them non-zero, except that a QnA key bias adds the same logit q·b_k to every
+        // window position, which the softmax cancels: its gradient is zero up to rounding and
+        // now and then exactly zero (one per QnA block at most).
+        assert!(
+            check.with_grad >= 72 - 3,
+            "{} of 72 tensors got a non-zero gradient",
+            check.with_grad
+        );
     }
 }
