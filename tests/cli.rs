@@ -185,3 +185,31 @@ fn cli_generate_lengths_counts_seeds_sidecar_preview() {
     ]);
     assert!(e.contains("missing.model"), "{e}");
 }
+
+#[test]
+fn cli_train_recipe_flags_are_checked() {
+    let dir = scratch("cli_train_flags");
+    let model = dir.join("m.model");
+    let run = |extra: &[&str]| {
+        let mut args = train_args(&model, 2);
+        args.extend(extra.iter().map(|s| s.to_string()));
+        sinmdm_fails(args)
+    };
+    let e = run(&["--dilations", "2,4"]);
+    assert!(e.contains("--dilations takes three numbers"), "{e}");
+    let e = run(&["--dilations", "2,0,8"]);
+    assert!(e.contains("dilations must lie in 1..=64"), "{e}");
+    let e = run(&["--augment", "maybe"]);
+    assert!(e.contains("expected `on` or `off`"), "{e}");
+    let e = run(&["--dropout", "1.5"]);
+    assert!(e.contains("--dropout must lie in [0, 1)"), "{e}");
+    let e = run(&["--min-snr=-1"]);
+    assert!(e.contains("min_snr"), "{e}");
+    assert!(!model.exists(), "a refused recipe wrote a model");
+    // A wide receptive field trains and says so.
+    let mut args = train_args(&model, 2);
+    args.extend(["--dilations", "2,4,8", "--augment", "off", "--min-snr", "5"].map(String::from));
+    let log = sinmdm_ok(args);
+    assert!(log.contains("receptive field 45 frames"), "{log}");
+    assert!(model.exists());
+}

@@ -212,6 +212,10 @@ pub struct TrainArgs {
     /// Dropout probability inside the residual blocks (default: the preset's).
     #[arg(long)]
     pub dropout: Option<f64>,
+    /// Dilations of the three ResBlocks' second convolutions, e.g. `2,4,8` (default `1,1,1`, the
+    /// paper's network: a 23-frame receptive field; `2,4,8` gives 45 frames, same parameters).
+    #[arg(long, value_name = "D1,D2,D3", value_delimiter = ',')]
+    pub dilations: Option<Vec<usize>>,
     /// Random temporal resize of the clip per step (×U(0.75, 1.25), the reference's
     /// augmentation): `on` or `off` (default: the preset's). Off keeps the clip's own tempo.
     #[arg(long, value_name = "on|off", value_parser = parse_on_off)]
@@ -362,6 +366,10 @@ pub struct EvalArgs {
     /// Tensor name inside .safetensors files (default: the first tensor of each file).
     #[arg(long)]
     pub key: Option<String>,
+    /// Largest lag the periodicity metrics compare, in frames (default: half the shorter of the
+    /// GT and the samples). A smaller lag asks whether the rhythm holds over that span only.
+    #[arg(long, value_name = "FRAMES")]
+    pub periodicity_max_lag: Option<usize>,
     /// --features: drop this many trailing channels (6 for a raw sinmdm representation).
     #[arg(long, default_value_t = 0)]
     pub drop_last: usize,

@@ -13,6 +13,36 @@ pub(crate) fn conv3(conv: &Conv1d, x: Tensor<3>) -> Tensor<3> {
     conv_k3(x, conv.weight.val(), bias_of(conv))
 }
 
+/// `Conv1d` with kernel 3, dilation `d` and "same" zero padding (`d` frames each side) on
+/// `x [B, F, in]` → `[B, F, out]`: `y[t] = b + Σ_k W_k · x[t + (k − 1)·d]`. `d = 1` is
+/// [`conv3`] (the fused kernel); larger `d` runs as three shifted GEMMs of Burn's generic ops,
+/// which autodiff differentiates (no fused kernel yet).
+pub(crate) fn conv3_dilated(conv: &Conv1d, x: Tensor<3>, d: usize) -> Tensor<3> {
+    if d == 1 {
+        return conv3(conv, x);
+    }
+    conv_k3_dilated(x, conv.weight.val(), bias_of(conv), d)
+}
+
+/// The dilated convolution itself: `x [B, F, in]`, `weight [out, in, 3]`, `bias [out]`.
+fn conv_k3_dilated(x: Tensor<3>, weight: Tensor<3>, bias: Tensor<1>, d: usize) -> Tensor<3> {
+    let [b, f, cin] = x.dims();
+    let [cout, _, _] = weight.dims();
+    let pad = Tensor::<3>::zeros([b, d, cin], &x.device());
+    let xp = Tensor::cat(vec![pad.clone(), x, pad], 1);
+    let mut y = bias.reshape([1, cout]);
+    for k in 0..3 {
+        let tap = xp.clone().narrow(1, k * d, f).reshape([b * f, cin]);
+        let wk = weight
+            .clone()
+            .narrow(2, k, 1)
+            .reshape([cout, cin])
+            .transpose();
+        y = y + tap.matmul(wk);
+    }
+    y.reshape([b, f, cout])
+}
+
 /// A 1×1 `Conv1d` (a per-frame linear map) on `x [B, F, in]` → `[B, F, out]`.
 pub(crate) fn conv1(conv: &Conv1d, x: Tensor<3>) -> Tensor<3> {
     let [b, f, cin] = x.dims();
@@ -78,4 +108,50 @@ pub(crate) fn norm_scale_shift_act(
     let scale = gamma.reshape([1, c]) * one_plus.clone();
     let shift = beta.reshape([1, c]) * one_plus + t;
     group_norm_act(x, scale, shift, spec(norm, activation))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use burn::tensor::Distribution;
+    use burn::tensor::module::conv1d;
+    use burn::tensor::ops::ConvOptions;
+
+    fn max_err(a: Tensor<3>, b: Tensor<3>) -> f32 {
+        let a = a.into_data().try_into_vec::<f32>().unwrap();
+        let b = b.into_data().try_into_vec::<f32>().unwrap();
+        a.iter()
+            .zip(&b)
+            .map(|(x, y)| (x - y).abs())
+            .fold(0.0, f32::max)
+    }
+
+    #[test]
+    fn dilated_conv_matches_burn_conv1d_forward_and_backward() {
+        let dev = Device::flex().autodiff();
+        let normal = Distribution::Normal(0.0, 1.0);
+        for (b, f, cin, cout, d) in [(2, 17, 5, 4, 2), (1, 9, 3, 6, 4), (3, 6, 4, 4, 8)] {
+            let x = Tensor::<3>::random([b, f, cin], normal, &dev).require_grad();
+            let w = Tensor::<3>::random([cout, cin, 3], normal, &dev).require_grad();
+            let bias = Tensor::<1>::random([cout], normal, &dev).require_grad();
+            let ours = conv_k3_dilated(x.clone(), w.clone(), bias.clone(), d);
+            let options = ConvOptions::new([1], [d], [d], 1);
+            let want = conv1d(
+                x.clone().swap_dims(1, 2),
+                w.clone(),
+                Some(bias.clone()),
+                options,
+            )
+            .swap_dims(1, 2);
+            assert!(max_err(ours.clone(), want.clone()) < 1e-4, "forward d={d}");
+            // A weighted sum, so every output position has its own gradient.
+            let probe = Tensor::<3>::random([b, f, cout], normal, &dev);
+            let g_ours = (ours * probe.clone()).sum().backward();
+            let g_want = (want * probe).sum().backward();
+            let gx = |g| x.grad(g).unwrap();
+            let gw = |g| w.grad(g).unwrap();
+            assert!(max_err(gx(&g_ours), gx(&g_want)) < 1e-4, "∂x d={d}");
+            assert!(max_err(gw(&g_ours), gw(&g_want)) < 1e-3, "∂w d={d}");
+        }
+    }
 }

@@ -26,6 +26,16 @@ pub struct UNetConfig {
     pub dropout: f64,
     /// GroupNorm groups (32).
     pub groups: usize,
+    /// Dilation of the second (output) k=3 convolution of each of the three ResBlocks, in block
+    /// order; `[1, 1, 1]` is the paper's network (receptive field 23 frames, MODEL.md §2.8).
+    /// Dilations widen the receptive field to `23 + 2·Σ(d − 1)` frames without adding
+    /// parameters; the parameter layout and model files do not change.
+    #[serde(default = "paper_dilations")]
+    pub dilations: [usize; 3],
+}
+
+fn paper_dilations() -> [usize; 3] {
+    [1, 1, 1]
 }
 
 impl UNetConfig {
@@ -39,6 +49,7 @@ impl UNetConfig {
             time_embed_dim: 1024,
             dropout: 0.5,
             groups: 32,
+            dilations: paper_dilations(),
         }
     }
 
@@ -87,6 +98,12 @@ impl UNetConfig {
         if self.time_embed_dim == 0 {
             return fail("time_embed_dim must be at least 1".into());
         }
+        if self.dilations.iter().any(|&d| d == 0 || d > 64) {
+            return fail(format!(
+                "dilations must lie in 1..=64, got {:?}",
+                self.dilations
+            ));
+        }
         if !self.dropout.is_finite() || !(0.0..1.0).contains(&self.dropout) {
             return fail(format!("dropout must lie in [0, 1), got {}", self.dropout));
         }
@@ -132,6 +149,13 @@ impl UNetConfig {
 }
 
 impl UNetConfig {
+    /// The temporal receptive field in frames: ±1 for each k=3 conv, ±d for a dilated one, ±1
+    /// per QnA window (23 for the paper's network).
+    pub fn receptive_field(&self) -> usize {
+        let half = 1 + self.dilations.iter().map(|d| 1 + d).sum::<usize>() + 3 + 1;
+        2 * half + 1
+    }
+
     /// Multiply-adds of one forward pass that grow with the frame count, per frame: every
     /// convolution and projection, plus the QnA window logits and weighted sums (GroupNorm, SiLU
     /// and the other elementwise work are not counted: they are memory-bound, not arithmetic).
@@ -177,6 +201,19 @@ mod tests {
         // Per frame: input conv 133,632; ResBlocks 393,216 + 393,216 + 720,896; QnA 3 × 198,144;
         // output conv 133,632 (MODEL.md §2.2 shapes).
         assert_eq!(p.forward_macs_per_frame(), 2_369_024);
+        assert_eq!(p.receptive_field(), 23);
+        let wide = UNetConfig {
+            dilations: [2, 4, 8],
+            ..UNetConfig::paper(174)
+        };
+        assert_eq!(wide.receptive_field(), 45);
+        assert_eq!(wide.num_params(), 5_262_546);
+        wide.validate().unwrap();
+        let bad = UNetConfig {
+            dilations: [1, 0, 1],
+            ..UNetConfig::paper(174)
+        };
+        assert!(bad.validate().is_err());
         assert_eq!(p.forward_macs_per_item(), 1_310_720 + 1_572_864);
         let fwd = p.forward_flops(64, 128);
         assert!((fwd / 1e9 - 39.1832).abs() < 1e-3, "{fwd}");

@@ -18,7 +18,7 @@ use burn::nn::{
 };
 use burn::prelude::*;
 
-use crate::channels_last::{conv1, conv3, norm_act, norm_scale_shift_act};
+use crate::channels_last::{conv1, conv3, conv3_dilated, norm_act, norm_scale_shift_act};
 use crate::embedding::torch_linear;
 
 /// A Conv1d with PyTorch's default init U(±1/√(cin·k)), zero "same" padding.
@@ -75,6 +75,8 @@ pub struct ResBlock {
     pub(crate) skip: Option<Conv1d>,
     /// Output channels.
     pub(crate) width: usize,
+    /// Dilation of `out_conv` (1 in the paper's network).
+    pub(crate) dilation: usize,
 }
 
 impl ResBlock {
@@ -85,6 +87,7 @@ impl ResBlock {
         emb_dim: usize,
         groups: usize,
         dropout: f64,
+        dilation: usize,
         device: &Device,
     ) -> Self {
         Self {
@@ -96,6 +99,7 @@ impl ResBlock {
             out_conv: zero_conv(width, width, 3, device),
             skip: (cin != width).then(|| torch_conv(cin, width, 1, device)),
             width,
+            dilation,
         }
     }
 
@@ -109,7 +113,7 @@ impl ResBlock {
         let scale = ss.clone().narrow(1, 0, self.width);
         let shift = ss.narrow(1, self.width, self.width);
         let h = norm_scale_shift_act(&self.out_norm, h, scale, shift, Activation::Silu);
-        let h = conv3(&self.out_conv, self.dropout.forward(h));
+        let h = conv3_dilated(&self.out_conv, self.dropout.forward(h), self.dilation);
         let skip = match &self.skip {
             Some(conv) => conv1(conv, x),
             None => x,

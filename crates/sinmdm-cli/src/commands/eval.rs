@@ -390,8 +390,14 @@ impl<'a> JsonReport<'a> {
 
 /// Runs `sinmdm eval`.
 pub fn run(args: EvalArgs) -> Result<()> {
+    if let Some(lag) = args.periodicity_max_lag
+        && lag < 2
+    {
+        bail!("--periodicity-max-lag must be at least 2 frames, got {lag}");
+    }
     let opts = EvalOptions {
         intra_seed: args.seed,
+        periodicity_max_lag: args.periodicity_max_lag,
         ..EvalOptions::default()
     };
     let mut report = if !args.features.is_empty() {

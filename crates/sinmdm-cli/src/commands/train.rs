@@ -143,6 +143,12 @@ pub fn run(args: TrainArgs) -> Result<()> {
             }
             config.unet.dropout = p;
         }
+        if let Some(d) = &args.dilations {
+            config.unet.dilations = match d.as_slice() {
+                &[a, b, c] => [a, b, c],
+                _ => bail!("--dilations takes three numbers, e.g. 2,4,8; got {d:?}"),
+            };
+        }
         if let Some(a) = args.augment {
             config.augment = a;
         }
@@ -170,7 +176,8 @@ pub fn run(args: TrainArgs) -> Result<()> {
         ))
     );
     eprintln!(
-        "          dropout {}, tempo augmentation {}, loss weighting over t: {}",
+        "          receptive field {} frames, dropout {}, tempo augmentation {}, loss weighting over t: {}",
+        cfg.unet.receptive_field(),
         cfg.unet.dropout,
         if cfg.augment { "on" } else { "off" },
         cfg.min_snr
