@@ -117,18 +117,22 @@ impl TrainConfig {
         }
     }
 
-    /// The CPU recipe, the CLI default: width 128, batch 16 random 64-frame crops (the
-    /// receptive field is 23 frames, so a crop sees whole motifs at a fraction of the cost:
-    /// 4.9× more steps per second than whole 131-frame clips), 4,000 steps, lr 4e-4 constant,
-    /// sampling from an exponential average of the weights (decay 0.999), and three changes
-    /// from the reference found by the ablation in `bench/results/fast_preset.md`: dropout 0.1
-    /// (0.5 under-fits in 4,000 steps), no tempo augmentation (the clip's own tempo) and
-    /// Min-SNR-5 loss weighting over t. Against the previous recipe (dropout 0.5, augmentation,
-    /// uniform t) the nearest-frame distance falls from 0.207 to 0.171 and contact values
-    /// outside [0, 1] from 9 % to 1 %. 5–12 minutes on a 2-core CPU (6–13 steps/s measured).
+    /// The CPU recipe, the CLI default: width 128, batch 16 random 64-frame crops (a crop
+    /// sees whole motifs at a fraction of the cost: 4.9× more steps per second than whole
+    /// 131-frame clips), 4,000 steps, lr 4e-4 constant, sampling from an exponential average of
+    /// the weights (decay 0.999), and four changes from the reference found by the ablation in
+    /// `bench/results/fast_preset.md` (run e11): dropout 0.1 (0.5 under-fits in 4,000 steps), no
+    /// tempo augmentation, Min-SNR-5 loss weighting over t, and ResBlock dilations 2, 3, 4
+    /// (receptive field 35 frames instead of 23, same parameters: the paper's 23 frames are
+    /// shorter than a gait cycle, and the rhythm was lost beyond them). Against the previous
+    /// recipe (DDIM 50 / DDPM 100, three seeds) coverage rises from 78 to 86–89 %, periodicity
+    /// from 0.39–0.41 to 0.44–0.46, foot skate falls from 0.57 to 0.49 m/s; the nearest-frame
+    /// distance moves from 0.207 to 0.226 / 0.214 (within 1.25× GenMM's 0.191). 5–12 minutes on
+    /// a 2-core CPU (6–13 steps/s measured).
     pub fn fast(channels: usize) -> Self {
         let mut unet = UNetConfig::paper(channels).with_width(128);
         unet.dropout = 0.1;
+        unet.dilations = [2, 3, 4];
         Self {
             unet,
             steps: 4_000,
@@ -607,7 +611,7 @@ mod tests {
         assert!((p.lr_at(20_000) - 6.70e-5).abs() < 5e-8);
         assert!((p.lr_at(60_000) - 3.01e-5).abs() < 5e-8);
         assert_eq!(TrainConfig::tiny(3).lr_at(100), 2e-3);
-        // The CPU preset of the ablation (bench/results/fast_preset.md, run e9).
+        // The CPU preset of the ablation (bench/results/fast_preset.md, run e11).
         let f = TrainConfig::fast(174);
         assert_eq!((f.unet.model_channels, f.batch, f.steps), (128, 16, 4_000));
         assert_eq!(
@@ -615,6 +619,10 @@ mod tests {
             (0.1, false, Some(5.0))
         );
         assert_eq!((f.crop, f.ema), (Some(64), Some(0.999)));
+        assert_eq!(
+            (f.unet.dilations, f.unet.receptive_field()),
+            ([2, 3, 4], 35)
+        );
     }
 
     #[test]
