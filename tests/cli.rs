@@ -202,7 +202,7 @@ fn cli_train_recipe_flags_are_checked() {
     let e = run(&["--augment", "maybe"]);
     assert!(e.contains("expected `on` or `off`"), "{e}");
     let e = run(&["--dropout", "1.5"]);
-    assert!(e.contains("--dropout must lie in [0, 1)"), "{e}");
+    assert!(e.contains("dropout must lie in [0, 1), got 1.5"), "{e}");
     let e = run(&["--min-snr=-1"]);
     assert!(e.contains("min_snr"), "{e}");
     assert!(!model.exists(), "a refused recipe wrote a model");

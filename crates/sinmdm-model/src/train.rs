@@ -257,6 +257,13 @@ pub fn min_snr_weights(schedule: &Schedule, gamma: f64) -> Vec<f64> {
     w.into_iter().map(|v| v / mean).collect()
 }
 
+/// The recipe's per-timestep loss weights over the paper schedule (None: uniform).
+fn loss_weights(config: &TrainConfig) -> Option<Vec<f64>> {
+    config
+        .min_snr
+        .map(|gamma| min_snr_weights(&Schedule::paper(), gamma))
+}
+
 /// The trainer state of a checkpoint (besides weights and optimizer).
 #[derive(Clone, Debug, Serialize, Deserialize)]
 struct CheckpointState {
@@ -303,6 +310,8 @@ pub struct Trainer {
     device: Device,
     schedule: Schedule,
     ema: Option<Ema>,
+    /// The per-timestep loss weights of `config.min_snr`, computed once.
+    loss_weights: Option<Vec<f64>>,
 }
 
 fn normals(rng: &mut ChaCha8Rng, n: usize) -> Vec<f32> {
@@ -326,6 +335,7 @@ impl Trainer {
         Ok(Self {
             ema,
             rng: ChaCha8Rng::seed_from_u64(config.seed),
+            loss_weights: loss_weights(&config),
             config,
             source,
             model,
@@ -435,10 +445,9 @@ impl Trainer {
         );
         let pred = self.model.forward(x_t, t);
         let per_item = loss_per_item(x0, pred);
-        let loss = match self.config.min_snr {
+        let loss = match &self.loss_weights {
             None => per_item.mean(),
-            Some(gamma) => {
-                let table = min_snr_weights(&self.schedule, gamma);
+            Some(table) => {
                 let w: Vec<f32> = steps.iter().map(|&s| table[s] as f32).collect();
                 (per_item * Tensor::<1>::from_data(TensorData::new(w, [b]), &self.device)).mean()
             }
@@ -579,6 +588,7 @@ impl Trainer {
         Ok(Self {
             ema,
             source: raw.header.model.source.clone(),
+            loss_weights: loss_weights(&config),
             config,
             model,
             optim,

@@ -74,9 +74,9 @@ fn step(a: BenchStepArgs) -> Result<()> {
     // The arithmetic roofline: one large matrix product of the shape that dominates the step
     // (a k=3 convolution as a GEMM, [B·F, 3·W] × [3·W, W]) on the same device. A step cannot
     // run faster than its FLOPs at this rate, whatever the kernels around the products do.
+    let (m, k, n) = (a.batch * a.frames, 3 * a.width, a.width);
     let gemm_ms = {
         use burn::tensor::{Distribution, Tensor};
-        let (m, k, n) = (a.batch * a.frames, 3 * a.width, a.width);
         let lhs = Tensor::<2>::random([m, k], Distribution::Default, &device);
         let rhs = Tensor::<2>::random([k, n], Distribution::Default, &device);
         median_ms(a.iters, || {
@@ -84,10 +84,10 @@ fn step(a: BenchStepArgs) -> Result<()> {
             Ok(())
         })?
     };
-    let gemm_flops = 2.0 * (a.batch * a.frames * 3 * a.width * a.width) as f64;
+    let gflops = |flops: f64, ms: f64| flops / ms / 1e6;
+    let gemm_rate = gflops(2.0 * (m * k * n) as f64, gemm_ms);
     let train_flops = unet.train_step_flops(a.batch, a.frames);
     let sample_flops = unet.forward_flops(1, a.frames);
-    let gflops = |flops: f64, ms: f64| flops / ms / 1e6;
     let threads = std::thread::available_parallelism()
         .map(|n| n.get())
         .unwrap_or(1);
@@ -106,9 +106,9 @@ fn step(a: BenchStepArgs) -> Result<()> {
         "train_step_gflop": train_flops / 1e9,
         "train_gflops_per_s": gflops(train_flops, train_ms),
         "sample_gflops_per_s": gflops(sample_flops, sample_ms),
-        "gemm_shape": [a.batch * a.frames, 3 * a.width, a.width],
-        "gemm_gflops_per_s": gflops(gemm_flops, gemm_ms),
-        "train_floor_ms_at_gemm_rate": train_flops / gflops(gemm_flops, gemm_ms) / 1e6,
+        "gemm_shape": [m, k, n],
+        "gemm_gflops_per_s": gemm_rate,
+        "train_floor_ms_at_gemm_rate": train_flops / gemm_rate / 1e6,
     });
     if a.json {
         println!("{res}");

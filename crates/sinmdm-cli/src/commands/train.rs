@@ -138,9 +138,7 @@ pub fn run(args: TrainArgs) -> Result<()> {
             config.crop = (n > 0).then_some(n);
         }
         if let Some(p) = args.dropout {
-            if !(0.0..1.0).contains(&p) {
-                bail!("--dropout must lie in [0, 1), got {p}");
-            }
+            // Checked with the rest of the recipe by Trainer::new (UNetConfig::validate).
             config.unet.dropout = p;
         }
         if let Some(d) = &args.dilations {
