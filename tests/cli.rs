@@ -51,6 +51,12 @@ fn bytes(path: &Path) -> Vec<u8> {
 fn cli_train_interrupted_and_resumed_equals_uninterrupted() {
     let dir = scratch("train_resume");
     let steps = 300;
+    // Dropout on, so the masks (drawn from the seeded device RNG) must be reproduced too.
+    let train_args = |out: &Path, steps: usize| {
+        let mut args = train_args(out, steps);
+        args.extend(["--dropout".to_string(), "0.1".to_string()]);
+        args
+    };
     let straight = dir.join("straight.model");
     let log = sinmdm_ok(train_args(&straight, steps));
     assert!(log.contains(&format!("({steps} steps)")), "{log}");

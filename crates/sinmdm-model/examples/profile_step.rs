@@ -1,6 +1,8 @@
 //! Splits one training step of the real network into its phases (host batch building, forward,
 //! backward, gradient collection, AdamW) and times each (wall and process CPU), at the paper's
-//! training shape unless told otherwise. Dropout is off, as in `sinmdm bench step`.
+//! training shape unless told otherwise. Dropout is off, as in `sinmdm bench step`, unless
+//! `DROPOUT=p`; `DILATIONS=2,3,4` sets the ResBlock dilations (the `fast` preset's). The steps
+//! run inside the rayon pool, as `Trainer::step` does.
 //! `cargo run -p sinmdm-model --example profile_step [B F C W iters]`
 
 use burn::optim::{AdamWConfig, GradientsParams};
@@ -54,7 +56,14 @@ fn main() {
     let (b, f, c, w, iters) = (arg(0, 64), arg(1, 128), arg(2, 174), arg(3, 256), arg(4, 3));
     let dev = Device::flex().autodiff();
     let mut cfg = UNetConfig::paper(c).with_width(w);
-    cfg.dropout = 0.0;
+    cfg.dropout = std::env::var("DROPOUT")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(0.0);
+    if let Ok(d) = std::env::var("DILATIONS") {
+        let d: Vec<usize> = d.split(',').filter_map(|v| v.parse().ok()).collect();
+        cfg.dilations = d.try_into().expect("DILATIONS needs three values");
+    }
     let mut model = cfg.init(&dev).expect("valid config");
     let mut optim = AdamWConfig::new().with_weight_decay(0.0).init();
     let schedule = Schedule::paper();
@@ -70,39 +79,41 @@ fn main() {
     let mut phases: Vec<Phase> = names.iter().map(|_| Phase::default()).collect();
     let total = Instant::now();
     let total_cpu = cpu_ms();
-    for it in 0..=iters {
-        if it == 1 {
-            // The first step is a warm-up (allocator, thread pool).
-            phases = names.iter().map(|_| Phase::default()).collect();
+    rayon::scope(|_| {
+        for it in 0..=iters {
+            if it == 1 {
+                // The first step is a warm-up (allocator, thread pool).
+                phases = names.iter().map(|_| Phase::default()).collect();
+            }
+            let (x_t, x0, t) = timed(&mut phases[0], || {
+                let steps: Vec<usize> = (0..b).map(|_| rng.random_range(0..1000)).collect();
+                let noise: Vec<f32> = (0..b * c * f)
+                    .map(|_| StandardNormal.sample(&mut rng))
+                    .collect();
+                let x0 = Tensor::<3>::from_data(TensorData::new(clip.clone(), [1, c, f]), &dev)
+                    .repeat_dim(0, b);
+                let noise = Tensor::<3>::from_data(TensorData::new(noise, [b, c, f]), &dev);
+                let x_t = schedule
+                    .q_sample(x0.clone(), &steps, noise)
+                    .expect("valid steps");
+                let t = Tensor::<1, Int>::from_data(
+                    TensorData::new(steps.iter().map(|&s| s as i64).collect::<Vec<_>>(), [b]),
+                    &dev,
+                );
+                (x_t, x0, t)
+            });
+            let loss = timed(&mut phases[1], || {
+                let loss = (model.forward(x_t, t) - x0).square().mean();
+                let _ = loss.clone().into_scalar::<f32>();
+                loss
+            });
+            let grads = timed(&mut phases[2], || loss.backward());
+            let grads = timed(&mut phases[3], || {
+                GradientsParams::from_grads(grads, &model)
+            });
+            model = timed(&mut phases[4], || optim.step(1e-4, model.clone(), grads));
         }
-        let (x_t, x0, t) = timed(&mut phases[0], || {
-            let steps: Vec<usize> = (0..b).map(|_| rng.random_range(0..1000)).collect();
-            let noise: Vec<f32> = (0..b * c * f)
-                .map(|_| StandardNormal.sample(&mut rng))
-                .collect();
-            let x0 = Tensor::<3>::from_data(TensorData::new(clip.clone(), [1, c, f]), &dev)
-                .repeat_dim(0, b);
-            let noise = Tensor::<3>::from_data(TensorData::new(noise, [b, c, f]), &dev);
-            let x_t = schedule
-                .q_sample(x0.clone(), &steps, noise)
-                .expect("valid steps");
-            let t = Tensor::<1, Int>::from_data(
-                TensorData::new(steps.iter().map(|&s| s as i64).collect::<Vec<_>>(), [b]),
-                &dev,
-            );
-            (x_t, x0, t)
-        });
-        let loss = timed(&mut phases[1], || {
-            let loss = (model.forward(x_t, t) - x0).square().mean();
-            let _ = loss.clone().into_scalar::<f32>();
-            loss
-        });
-        let grads = timed(&mut phases[2], || loss.backward());
-        let grads = timed(&mut phases[3], || {
-            GradientsParams::from_grads(grads, &model)
-        });
-        model = timed(&mut phases[4], || optim.step(1e-4, model.clone(), grads));
-    }
+    });
     let per = |v: f64| v / iters as f64;
     println!("B={b} F={f} C={c} width={w}, {iters} timed steps");
     let (mut sw, mut sc) = (0.0, 0.0);

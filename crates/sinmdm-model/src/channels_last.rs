@@ -3,7 +3,7 @@
 //! of frames (see [`crate::kernels`]). The parameters stay in Burn's standard modules and layouts
 //! (`Conv1d [out, in, k]`, `GroupNorm` γ/β), so reference import and model files do not change.
 
-use crate::kernels::{Activation, GroupNormSpec, conv_k3, group_norm_act};
+use crate::kernels::{Activation, GroupNormSpec, conv_k3, conv_k3_dilated, group_norm_act};
 use burn::nn::GroupNorm;
 use burn::nn::conv::Conv1d;
 use burn::prelude::*;
@@ -15,32 +15,9 @@ pub(crate) fn conv3(conv: &Conv1d, x: Tensor<3>) -> Tensor<3> {
 
 /// `Conv1d` with kernel 3, dilation `d` and "same" zero padding (`d` frames each side) on
 /// `x [B, F, in]` → `[B, F, out]`: `y[t] = b + Σ_k W_k · x[t + (k − 1)·d]`. `d = 1` is
-/// [`conv3`] (the fused kernel); larger `d` runs as three shifted GEMMs of Burn's generic ops,
-/// which autodiff differentiates (no fused kernel yet).
+/// [`conv3`].
 pub(crate) fn conv3_dilated(conv: &Conv1d, x: Tensor<3>, d: usize) -> Tensor<3> {
-    if d == 1 {
-        return conv3(conv, x);
-    }
     conv_k3_dilated(x, conv.weight.val(), bias_of(conv), d)
-}
-
-/// The dilated convolution itself: `x [B, F, in]`, `weight [out, in, 3]`, `bias [out]`.
-fn conv_k3_dilated(x: Tensor<3>, weight: Tensor<3>, bias: Tensor<1>, d: usize) -> Tensor<3> {
-    let [b, f, cin] = x.dims();
-    let [cout, _, _] = weight.dims();
-    let pad = Tensor::<3>::zeros([b, d, cin], &x.device());
-    let xp = Tensor::cat(vec![pad.clone(), x, pad], 1);
-    let mut y = bias.reshape([1, cout]);
-    for k in 0..3 {
-        let tap = xp.clone().narrow(1, k * d, f).reshape([b * f, cin]);
-        let wk = weight
-            .clone()
-            .narrow(2, k, 1)
-            .reshape([cout, cin])
-            .transpose();
-        y = y + tap.matmul(wk);
-    }
-    y.reshape([b, f, cout])
 }
 
 /// A 1×1 `Conv1d` (a per-frame linear map) on `x [B, F, in]` → `[B, F, out]`.

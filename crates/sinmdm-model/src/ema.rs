@@ -57,12 +57,17 @@ impl Ema {
 
     /// Moves the average toward `model`'s weights after optimizer step `step` (steps done).
     pub fn update(&mut self, model: &UNet, step: usize) {
+        use rayon::prelude::*;
         let d = self.decay_at(step) as f32;
-        for (avg, cur) in self.values.iter_mut().zip(parameters(model)) {
-            for (a, p) in avg.iter_mut().zip(cur) {
-                *a = d * *a + (1.0 - d) * p;
-            }
-        }
+        // Parameters in parallel: at the CPU preset this runs every step, beside the network.
+        self.values
+            .par_iter_mut()
+            .zip(parameters(model))
+            .for_each(|(avg, cur)| {
+                for (a, p) in avg.iter_mut().zip(cur) {
+                    *a = d * *a + (1.0 - d) * p;
+                }
+            });
     }
 
     /// `model` with its weights replaced by the average.

@@ -11,7 +11,7 @@
 //! `SiLU(emb)` is shared by every block, so the caller passes it in precomputed. GroupNorm, the
 //! scale-shift and SiLU run as one fused op; the convolutions as GEMMs (`crate::channels_last`).
 
-use crate::kernels::Activation;
+use crate::kernels::{Activation, dropout};
 use burn::nn::conv::{Conv1d, Conv1dConfig};
 use burn::nn::{
     Dropout, DropoutConfig, GroupNorm, GroupNormConfig, Initializer, Linear, PaddingConfig1d,
@@ -113,7 +113,13 @@ impl ResBlock {
         let scale = ss.clone().narrow(1, 0, self.width);
         let shift = ss.narrow(1, self.width, self.width);
         let h = norm_scale_shift_act(&self.out_norm, h, scale, shift, Activation::Silu);
-        let h = conv3_dilated(&self.out_conv, self.dropout.forward(h), self.dilation);
+        // Burn's `Dropout` semantics (off when frozen or off autodiff), with the fused kernel.
+        let h = if self.dropout.training.is_enabled() {
+            dropout(h, self.dropout.prob)
+        } else {
+            h
+        };
+        let h = conv3_dilated(&self.out_conv, h, self.dilation);
         let skip = match &self.skip {
             Some(conv) => conv1(conv, x),
             None => x,

@@ -388,6 +388,10 @@ impl Trainer {
 
     /// One optimizer step on the clip `data` `[C, F]`. Returns the step's loss.
     pub fn step(&mut self, data: &Features) -> Result<f32> {
+        rayon::scope(|_| self.step_in_pool(data))
+    }
+
+    fn step_in_pool(&mut self, data: &Features) -> Result<f32> {
         let c = self.config.unet.in_channels;
         if data.channels() != c {
             return Err(Error::Invalid(format!(

@@ -1,15 +1,18 @@
-//! Temporal convolution, kernel 3, stride 1, one zero frame of padding on each side, on
-//! channels-last tensors: `x [B, F, Cin]` → `y [B, F, Cout]`, with the weight in PyTorch/Burn
-//! layout `[Cout, Cin, 3]` (tap k reads frame t + k − 1) and bias `[Cout]`:
-//! `y[b,t,o] = bias[o] + Σ_{k,i} w[o,i,k] · x[b,t+k−1,i]`.
+//! Temporal convolution, kernel 3, stride 1, dilation `d`, `d` zero frames of padding on each
+//! side, on channels-last tensors: `x [B, F, Cin]` → `y [B, F, Cout]`, with the weight in
+//! PyTorch/Burn layout `[Cout, Cin, 3]` (tap k reads frame t + (k − 1)·d) and bias `[Cout]`:
+//! `y[b,t,o] = bias[o] + Σ_{k,i} w[o,i,k] · x[b,t+(k−1)·d,i]`.
 //!
-//! Flex path: the input is copied once into a zero-padded `[B, F+2, Cin]` buffer. Row t of the
-//! im2col matrix `[x[t−1] | x[t] | x[t+1]]` is then the contiguous slice starting at padded row t,
-//! so a strided view with row stride Cin (rows overlap) *is* the im2col matrix and goes straight
-//! into the GEMM with the weight as `[3·Cin, Cout]`. The backward pass reuses the trick: the padded
-//! output gradient viewed the same way gives ∂x with the flipped, transposed weight, and the padded
-//! input viewed as one `[B·(F+2)−2, 3·Cin]` matrix gives ∂w in a single GEMM (the rows that straddle
-//! two sequences meet zero gradient rows, so they add nothing).
+//! Flex path: the input is copied once into a zero-padded `[B, F+2d, Cin]` buffer. With d = 1,
+//! row t of the im2col matrix `[x[t−1] | x[t] | x[t+1]]` is then the contiguous slice starting at
+//! padded row t, so a strided view with row stride Cin (rows overlap) *is* the im2col matrix and
+//! goes straight into the GEMM with the weight as `[3·Cin, Cout]`. The backward pass reuses the
+//! trick: the padded output gradient viewed the same way gives ∂x with the flipped, transposed
+//! weight, and the padded input viewed as one `[B·(F+2)−2, 3·Cin]` matrix gives ∂w in a single
+//! GEMM (the rows that straddle two sequences meet zero gradient rows, so they add nothing).
+//! With d > 1 the three taps of a row are not adjacent, so the im2col matrix `[B·F, 3·Cin]` is
+//! copied out (in parallel, once, and kept for ∂w) and the same single GEMMs run on it: one
+//! GEMM with K = 3·Cin instead of three with K = Cin and the adds between them.
 
 use burn::prelude::*;
 use burn::tensor::module::conv1d;
@@ -21,24 +24,43 @@ use burn::tensor::ops::ConvOptions;
 /// # Panics
 /// If the shapes do not fit together (a caller bug).
 pub fn conv_k3(x: Tensor<3>, weight: Tensor<3>, bias: Tensor<1>) -> Tensor<3> {
+    conv_k3_dilated(x, weight, bias, 1)
+}
+
+/// [`conv_k3`] with dilation `d ≥ 1` (`d` zero frames of padding each side, so the length is
+/// kept): `y[t] = bias + Σ_k W_k · x[t + (k − 1)·d]`.
+///
+/// # Panics
+/// If the shapes do not fit together or `d` is 0 (caller bugs).
+pub fn conv_k3_dilated(x: Tensor<3>, weight: Tensor<3>, bias: Tensor<1>, d: usize) -> Tensor<3> {
     let [_, _, cin] = x.dims();
     let [_, w_cin, k] = weight.dims();
     assert!(
-        w_cin == cin && k == 3,
-        "conv_k3: weight {:?} for {cin} input channels",
+        w_cin == cin && k == 3 && d >= 1,
+        "conv_k3: weight {:?} for {cin} input channels, dilation {d}",
         weight.dims()
     );
     #[cfg(feature = "flex")]
-    if let Some(y) = fast::conv_k3(&x, &weight, &bias) {
+    if let Some(y) = fast::conv_k3(&x, &weight, &bias, d) {
         return y;
     }
-    conv_k3_reference(x, weight, bias)
+    conv_k3_dilated_reference(x, weight, bias, d)
 }
 
 /// The same convolution with Burn's generic `conv1d` (channels first inside); the fallback for
 /// other backends and the oracle of the tests.
 pub fn conv_k3_reference(x: Tensor<3>, weight: Tensor<3>, bias: Tensor<1>) -> Tensor<3> {
-    let options = ConvOptions::new([1], [1], [1], 1);
+    conv_k3_dilated_reference(x, weight, bias, 1)
+}
+
+/// [`conv_k3_reference`] with dilation `d`.
+pub fn conv_k3_dilated_reference(
+    x: Tensor<3>,
+    weight: Tensor<3>,
+    bias: Tensor<1>,
+    d: usize,
+) -> Tensor<3> {
+    let options = ConvOptions::new([1], [d], [d], 1);
     conv1d(x.swap_dims(1, 2), weight, Some(bias), options).swap_dims(1, 2)
 }
 
@@ -54,7 +76,7 @@ mod fast {
 
     use crate::kernels::bridge::{self, Placement};
     use crate::kernels::flex_buf::{
-        column_sums, contiguous, matmul, pad_time, tensor, values, view,
+        column_sums, contiguous, im2col_k3, matmul, pad_time, reshape, tensor, values, view,
     };
 
     /// The fast path, or None if the tensors are not all on Flex.
@@ -62,16 +84,17 @@ mod fast {
         x: &Tensor<3>,
         weight: &Tensor<3>,
         bias: &Tensor<1>,
+        d: usize,
     ) -> Option<Tensor<3>> {
         let inputs = [bridge::peek(x), bridge::peek(weight), bridge::peek(bias)];
         match bridge::placement(&inputs) {
             Placement::Flex => {
                 let [x, w, b] = inputs.map(bridge::into_flex);
-                Some(bridge::from_flex(forward(x, w, b).y))
+                Some(bridge::from_flex(forward(x, w, b, d).y))
             }
             Placement::FlexAutodiff => {
                 let [x, w, b] = inputs.map(bridge::into_ad);
-                Some(bridge::from_ad(autodiff(x, w, b)))
+                Some(bridge::from_ad(autodiff(x, w, b, d)))
             }
             Placement::Other => None,
         }
@@ -84,14 +107,17 @@ mod fast {
         f: usize,
         cin: usize,
         cout: usize,
+        /// Dilation (and padding each side).
+        d: usize,
     }
 
     /// What the backward pass needs.
     #[derive(Clone, Debug)]
     struct Saved {
         dims: Dims,
-        /// The zero-padded input `[B, F+2, Cin]`.
-        xp: FlexTensor,
+        /// d = 1: the zero-padded input `[B, F+2, Cin]`; d > 1: the im2col matrix
+        /// `[B·F, 3·Cin]` (row `b·F + t` = padded rows t, t+d, t+2d).
+        cols: FlexTensor,
         /// The weight as a GEMM operand `[3·Cin, Cout]`, row `k·Cin + i`.
         wcat: FlexTensor,
     }
@@ -101,68 +127,78 @@ mod fast {
         saved: Saved,
     }
 
-    fn forward(x: FlexTensor, w: FlexTensor, bias: FlexTensor) -> Forward {
+    fn forward(x: FlexTensor, w: FlexTensor, bias: FlexTensor, d: usize) -> Forward {
         let x = contiguous(x);
         let w = contiguous(w);
         let bias = contiguous(bias);
         let [b, f, cin] = dims3(&x);
         let cout = w.layout().shape()[0];
-        let dims = Dims { b, f, cin, cout };
-        let xp = tensor(pad_time(values(&x), b, f, cin), &[b, f + 2, cin]);
+        let dims = Dims { b, f, cin, cout, d };
         let wcat = tensor(weight_as_gemm(values(&w), cin, cout), &[3 * cin, cout]);
-        // The im2col matrix of sequence b: row t = padded rows t, t+1, t+2.
-        let cols = view(
-            &xp,
-            &[b, f, 3 * cin],
-            &[((f + 2) * cin) as isize, cin as isize, 1],
-            0,
-        );
-        let mut y = matmul(cols, wcat.clone());
+        let (cols, mut y) = if d == 1 {
+            let xp = tensor(pad_time(values(&x), b, f, cin, 1), &[b, f + 2, cin]);
+            // The im2col matrix of sequence b: row t = padded rows t, t+1, t+2.
+            let view = view(
+                &xp,
+                &[b, f, 3 * cin],
+                &[((f + 2) * cin) as isize, cin as isize, 1],
+                0,
+            );
+            (xp, matmul(view, wcat.clone()))
+        } else {
+            let cols = tensor(im2col_k3(values(&x), b, f, cin, d), &[b * f, 3 * cin]);
+            let y = reshape(matmul(cols.clone(), wcat.clone()), &[b, f, cout]);
+            (cols, y)
+        };
         add_bias(y.storage_mut::<f32>(), values(&bias));
         Forward {
             y,
-            saved: Saved { dims, xp, wcat },
+            saved: Saved { dims, cols, wcat },
         }
     }
 
+    // The three weight re-layouts below run every step on the training thread: each fills its
+    // output rows in parallel (a row is contiguous in the output, strided in the input).
+
     /// `[Cout, Cin, 3]` → `[3·Cin, Cout]` with row `k·Cin + i`.
     fn weight_as_gemm(w: &[f32], cin: usize, cout: usize) -> Vec<f32> {
+        use rayon::prelude::*;
         let mut out = vec![0.0f32; 3 * cin * cout];
-        for o in 0..cout {
-            for i in 0..cin {
-                for k in 0..3 {
-                    out[(k * cin + i) * cout + o] = w[(o * cin + i) * 3 + k];
-                }
+        out.par_chunks_mut(cout).enumerate().for_each(|(r, row)| {
+            let (k, i) = (r / cin, r % cin);
+            for (o, v) in row.iter_mut().enumerate() {
+                *v = w[(o * cin + i) * 3 + k];
             }
-        }
+        });
         out
     }
 
     /// The backward GEMM operand for ∂x: `[3·Cout, Cin]` with row `k'·Cout + o` = `w[o, :, 2 − k']`.
     fn weight_flipped_t(wcat: &[f32], cin: usize, cout: usize) -> Vec<f32> {
+        use rayon::prelude::*;
         let mut out = vec![0.0f32; 3 * cout * cin];
-        for k in 0..3 {
-            for i in 0..cin {
-                let src = &wcat[(k * cin + i) * cout..(k * cin + i + 1) * cout];
-                for (o, &v) in src.iter().enumerate() {
-                    out[((2 - k) * cout + o) * cin + i] = v;
-                }
+        out.par_chunks_mut(cin).enumerate().for_each(|(r, row)| {
+            let (kf, o) = (r / cout, r % cout);
+            let k = 2 - kf;
+            for (i, v) in row.iter_mut().enumerate() {
+                *v = wcat[(k * cin + i) * cout + o];
             }
-        }
+        });
         out
     }
 
     /// `[3·Cin, Cout]` gradient → `[Cout, Cin, 3]`.
     fn gemm_grad_as_weight(g: &[f32], cin: usize, cout: usize) -> Vec<f32> {
+        use rayon::prelude::*;
         let mut out = vec![0.0f32; cout * cin * 3];
-        for k in 0..3 {
-            for i in 0..cin {
-                let src = &g[(k * cin + i) * cout..(k * cin + i + 1) * cout];
-                for (o, &v) in src.iter().enumerate() {
-                    out[(o * cin + i) * 3 + k] = v;
+        out.par_chunks_mut(cin * 3)
+            .enumerate()
+            .for_each(|(o, row)| {
+                for (j, v) in row.iter_mut().enumerate() {
+                    let (i, k) = (j / 3, j % 3);
+                    *v = g[(k * cin + i) * cout + o];
                 }
-            }
-        }
+            });
         out
     }
 
@@ -191,29 +227,48 @@ mod fast {
     }
 
     fn backward(saved: &Saved, gy: FlexTensor, want: [bool; 3]) -> Grads {
-        let Dims { b, f, cin, cout } = saved.dims;
+        let Dims { b, f, cin, cout, d } = saved.dims;
         let gy = contiguous(gy);
-        let gyp = tensor(pad_time(values(&gy), b, f, cout), &[b, f + 2, cout]);
-        let x = want[0].then(|| {
-            let wflip = tensor(
+        let wflip = || {
+            tensor(
                 weight_flipped_t(values(&saved.wcat), cin, cout),
                 &[3 * cout, cin],
-            );
-            let cols = view(
-                &gyp,
-                &[b, f, 3 * cout],
-                &[((f + 2) * cout) as isize, cout as isize, 1],
-                0,
-            );
-            matmul(cols, wflip)
-        });
-        let w = want[1].then(|| {
-            // All padded rows as one im2col matrix; row r pairs with output row r of the flat
-            // sequence, i.e. padded gradient row r + 1 (zero for the rows straddling sequences).
-            let rows = b * (f + 2) - 2;
-            let cols_t = view(&saved.xp, &[3 * cin, rows], &[1, cin as isize], 0);
-            let g = view(&gyp, &[rows, cout], &[cout as isize, 1], cout);
-            let gcat = matmul(cols_t, g);
+            )
+        };
+        let (x, w) = if d == 1 {
+            let gyp = tensor(pad_time(values(&gy), b, f, cout, 1), &[b, f + 2, cout]);
+            let x = want[0].then(|| {
+                let cols = view(
+                    &gyp,
+                    &[b, f, 3 * cout],
+                    &[((f + 2) * cout) as isize, cout as isize, 1],
+                    0,
+                );
+                matmul(cols, wflip())
+            });
+            let w = want[1].then(|| {
+                // All padded rows as one im2col matrix; row r pairs with output row r of the
+                // flat sequence, i.e. padded gradient row r + 1 (zero for the rows straddling
+                // sequences).
+                let rows = b * (f + 2) - 2;
+                let cols_t = view(&saved.cols, &[3 * cin, rows], &[1, cin as isize], 0);
+                let g = view(&gyp, &[rows, cout], &[cout as isize, 1], cout);
+                matmul(cols_t, g)
+            });
+            (x, w)
+        } else {
+            // ∂x[s] = Σ_k' W_{2−k'}ᵀ · gy_padded[s + k'·d]: the same dilated im2col, of ∂y.
+            let x = want[0].then(|| {
+                let gcols = tensor(im2col_k3(values(&gy), b, f, cout, d), &[b * f, 3 * cout]);
+                reshape(matmul(gcols, wflip()), &[b, f, cin])
+            });
+            let w = want[1].then(|| {
+                let cols_t = view(&saved.cols, &[3 * cin, b * f], &[1, (3 * cin) as isize], 0);
+                matmul(cols_t, reshape(gy.clone(), &[b * f, cout]))
+            });
+            (x, w)
+        };
+        let w = w.map(|gcat| {
             tensor(
                 gemm_grad_as_weight(values(&contiguous(gcat)), cin, cout),
                 &[cout, cin, 3],
@@ -241,7 +296,12 @@ mod fast {
         }
     }
 
-    fn autodiff(x: bridge::AdTensor, w: bridge::AdTensor, b: bridge::AdTensor) -> bridge::AdTensor {
+    fn autodiff(
+        x: bridge::AdTensor,
+        w: bridge::AdTensor,
+        b: bridge::AdTensor,
+        d: usize,
+    ) -> bridge::AdTensor {
         let (x, gx) = x.into_parts();
         let (w, gw) = w.into_parts();
         let (b, gb) = b.into_parts();
@@ -251,10 +311,10 @@ mod fast {
             .stateful()
         {
             OpsKind::Tracked(prep) => {
-                let out = forward(x, w, b);
+                let out = forward(x, w, b, d);
                 prep.finish(out.saved, out.y)
             }
-            OpsKind::UnTracked(prep) => prep.finish(forward(x, w, b).y),
+            OpsKind::UnTracked(prep) => prep.finish(forward(x, w, b, d).y),
         }
     }
 }
@@ -299,6 +359,33 @@ mod tests {
                 grad_of(&bias, &want),
                 1e-5,
             );
+        }
+    }
+
+    #[test]
+    fn dilated_matches_burn_conv1d_forward_and_gradients() {
+        for (b, f, cin, cout, d) in [(2, 9, 3, 4, 2), (1, 16, 8, 5, 3), (3, 5, 4, 6, 4)] {
+            let dev = Device::flex();
+            let x = random([b, f, cin], &dev);
+            let w = random([cout, cin, 3], &dev);
+            let bias = random([cout], &dev);
+            let got = conv_k3_dilated(x.clone(), w.clone(), bias.clone(), d);
+            let want = conv_k3_dilated_reference(x, w, bias, d);
+            assert_close("dilated y", got, want, 1e-5);
+
+            let dev = Device::flex().autodiff();
+            let x = random([b, f, cin], &dev).require_grad();
+            let w = random([cout, cin, 3], &dev).require_grad();
+            let bias = random([cout], &dev).require_grad();
+            let r = random([b, f, cout], &dev);
+            let y = conv_k3_dilated(x.clone(), w.clone(), bias.clone(), d);
+            let grads = (y * r.clone()).sum().backward();
+            let y_ref = conv_k3_dilated_reference(x.clone(), w.clone(), bias.clone(), d);
+            let want = (y_ref * r).sum().backward();
+            assert_close("dilated dx", grad_of(&x, &grads), grad_of(&x, &want), 1e-5);
+            assert_close("dilated dw", grad_of(&w, &grads), grad_of(&w, &want), 1e-4);
+            let (gb, wb) = (grad_of(&bias, &grads), grad_of(&bias, &want));
+            assert_close("dilated db", gb, wb, 1e-5);
         }
     }
 

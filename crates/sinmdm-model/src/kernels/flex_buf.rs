@@ -50,13 +50,42 @@ pub(crate) fn matmul(lhs: FlexTensor, rhs: FlexTensor) -> FlexTensor {
     Flex::float_matmul(lhs, rhs)
 }
 
-/// Copies `x [B, F, C]` (contiguous values) into `[B, F + 2, C]` with a zero row before and after
-/// every sequence.
-pub(crate) fn pad_time(x: &[f32], b: usize, f: usize, c: usize) -> Vec<f32> {
-    let mut out = vec![0.0f32; b * (f + 2) * c];
-    out.par_chunks_mut((f + 2) * c)
+/// A contiguous tensor with a new shape of the same number of elements (no copy when `t` is
+/// already dense).
+pub(crate) fn reshape(t: FlexTensor, shape: &[usize]) -> FlexTensor {
+    let t = contiguous(t);
+    debug_assert_eq!(t.layout().num_elements(), shape.iter().product::<usize>());
+    t.with_layout(Layout::contiguous(Shape::from(shape.to_vec())))
+}
+
+/// Copies `x [B, F, C]` (contiguous values) into `[B, F + 2·pad, C]` with `pad` zero rows before
+/// and after every sequence.
+pub(crate) fn pad_time(x: &[f32], b: usize, f: usize, c: usize, pad: usize) -> Vec<f32> {
+    let mut out = vec![0.0f32; b * (f + 2 * pad) * c];
+    out.par_chunks_mut((f + 2 * pad) * c)
         .zip(x.par_chunks(f * c))
-        .for_each(|(dst, src)| dst[c..(f + 1) * c].copy_from_slice(src));
+        .for_each(|(dst, src)| dst[pad * c..(f + pad) * c].copy_from_slice(src));
+    out
+}
+
+/// The im2col matrix `[B·F, 3·C]` of a kernel-3 convolution with dilation `d` and `d` zero
+/// frames of padding, for `x [B, F, C]` (contiguous values): row `b·F + t` is
+/// `[x[b, t−d] | x[b, t] | x[b, t+d]]`, zero where the frame falls outside the sequence.
+pub(crate) fn im2col_k3(x: &[f32], b: usize, f: usize, c: usize, d: usize) -> Vec<f32> {
+    let mut out = vec![0.0f32; b * f * 3 * c];
+    out.par_chunks_mut(f * 3 * c)
+        .zip(x.par_chunks(f * c))
+        .for_each(|(dst, src)| {
+            for (t, row) in dst.chunks_exact_mut(3 * c).enumerate() {
+                for (k, tap) in row.chunks_exact_mut(c).enumerate() {
+                    // Source frame t + (k − 1)·d, if inside [0, F).
+                    let s = (t + k * d).checked_sub(d).filter(|&s| s < f);
+                    if let Some(s) = s {
+                        tap.copy_from_slice(&src[s * c..(s + 1) * c]);
+                    }
+                }
+            }
+        });
     out
 }
 

@@ -141,7 +141,9 @@ impl Denoiser for NetworkDenoiser {
                 TensorData::new(vec![timestep as i64; m], [m]),
                 &self.device,
             );
-            let y = FeatureBatch::from_tensor(self.model.forward(xt, t))?;
+            // Inside the pool, the network's many small parallel ops are run by a worker
+            // without a cross-thread hand-off each (as `Trainer::step`).
+            let y = rayon::scope(|_| FeatureBatch::from_tensor(self.model.forward(xt, t)))?;
             out.extend_from_slice(y.data());
             start += m;
         }
