@@ -253,7 +253,7 @@ pub struct TrainArgs {
 /// Samplers.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
 pub enum SamplerArg {
-    /// Ancestral DDPM (all 1000 steps unless --steps).
+    /// Ancestral DDPM on 100 respaced steps unless --steps (1000 = the full chain).
     Ddpm,
     /// DDIM, eta = 0, on respaced steps.
     Ddim,
@@ -280,9 +280,9 @@ pub struct GenerateArgs {
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
     /// Sampler.
-    #[arg(long, value_enum, default_value = "ddim")]
+    #[arg(long, value_enum, default_value = "ddpm")]
     pub sampler: SamplerArg,
-    /// Denoising steps (default: 50 for ddim, 1000 for ddpm).
+    /// Denoising steps (default: 100 respaced steps for ddpm, 50 for ddim; 1000 = full ancestral).
     #[arg(long)]
     pub steps: Option<usize>,
     /// Output format (default: from the extension).
@@ -388,10 +388,10 @@ pub struct EvalArgs {
     /// Seed of the sampling noise (model mode) and of the intra-diversity offsets.
     #[arg(long, default_value_t = 10)]
     pub seed: u64,
-    /// Sampler (the paper's protocol is ddpm with all 1000 steps).
-    #[arg(long, value_enum, default_value = "ddim")]
+    /// Sampler (the paper's protocol is ddpm with all 1000 steps: `--steps 1000`).
+    #[arg(long, value_enum, default_value = "ddpm")]
     pub sampler: SamplerArg,
-    /// Denoising steps (default: 50 for ddim, 1000 for ddpm).
+    /// Denoising steps (default: 100 respaced steps for ddpm, 50 for ddim; 1000 = full ancestral).
     #[arg(long)]
     pub steps: Option<usize>,
     /// BVH mode: frame rate both GT and samples are resampled to: a number or `native`.
@@ -492,9 +492,9 @@ pub struct SampleArgs {
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
     /// Sampler.
-    #[arg(long, value_enum, default_value = "ddim")]
+    #[arg(long, value_enum, default_value = "ddpm")]
     pub sampler: SamplerArg,
-    /// Denoising steps (default: 50 for ddim, 1000 for ddpm).
+    /// Denoising steps (default: 100 respaced steps for ddpm, 50 for ddim; 1000 = full ancestral).
     #[arg(long)]
     pub steps: Option<usize>,
     /// Output format: bvh, glb or gltf (default: from the extension).

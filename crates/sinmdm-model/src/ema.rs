@@ -57,14 +57,21 @@ impl Ema {
 
     /// Moves the average toward `model`'s weights after optimizer step `step` (steps done).
     pub fn update(&mut self, model: &UNet, step: usize) {
+        self.update_with(&parameters(model), step);
+    }
+
+    /// [`Ema::update`] from the weights' values in visit order (as the optimizer returns them,
+    /// so the network is not read again). Tensors whose size does not match are left alone.
+    pub fn update_with(&mut self, weights: &[Vec<f32>], step: usize) {
         use rayon::prelude::*;
         let d = self.decay_at(step) as f32;
         // Parameters in parallel: at the CPU preset this runs every step, beside the network.
         self.values
             .par_iter_mut()
-            .zip(parameters(model))
+            .zip(weights)
+            .filter(|(avg, cur)| avg.len() == cur.len())
             .for_each(|(avg, cur)| {
-                for (a, p) in avg.iter_mut().zip(cur) {
+                for (a, &p) in avg.iter_mut().zip(cur) {
                     *a = d * *a + (1.0 - d) * p;
                 }
             });

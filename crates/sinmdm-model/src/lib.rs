@@ -5,6 +5,7 @@
 //! The backend is chosen at run time through a Burn `Device` (see [`device`]); Flex (pure-Rust
 //! CPU) is the default, wgpu and cuda are opt-in cargo features.
 
+pub mod adamw;
 mod channels_last;
 pub mod config;
 pub mod device;

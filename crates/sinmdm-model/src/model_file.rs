@@ -7,7 +7,7 @@
 //!
 //! A training checkpoint is the same format with kind `checkpoint`: its header also carries the
 //! trainer state (step, RNG, parameter ids) and it holds one extra tensor
-//! [`OPTIMIZER_TENSOR`] (U8, the Burn optimizer record). [`ModelFile::load`] reads both kinds, so
+//! [`OPTIMIZER_TENSOR`] (U8, the AdamW state of `crate::adamw`). [`ModelFile::load`] reads both kinds, so
 //! a checkpoint can be sampled from directly.
 //!
 //! Writes are atomic: the file is written to `<path>.tmp`, synced, then renamed over `path`.

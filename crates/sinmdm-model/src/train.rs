@@ -17,14 +17,14 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
 use burn::module::{Module, ModuleVisitor, Param};
-use burn::optim::{AdamWConfig, GradientsParams, ModuleOptimizer};
+use burn::optim::GradientsParams;
 use burn::prelude::*;
-use burn::tensor::Bytes;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
 use serde::{Deserialize, Serialize};
 
+use crate::adamw::AdamW;
 use crate::config::UNetConfig;
 use crate::ema::Ema;
 use crate::error::{Error, Result};
@@ -214,16 +214,6 @@ impl TrainConfig {
     }
 }
 
-/// The reference's optimizer: AdamW with β = (0.9, 0.999), eps 1e-8, no weight decay.
-fn optimizer() -> ModuleOptimizer {
-    AdamWConfig::new()
-        .with_beta_1(0.9)
-        .with_beta_2(0.999)
-        .with_epsilon(1e-8)
-        .with_weight_decay(0.0)
-        .init()
-}
-
 /// Forces the lazy initialisation of every parameter (so the weights are drawn right after the
 /// backend RNG was seeded, not at the first forward).
 struct Materialize;
@@ -304,7 +294,7 @@ pub struct Trainer {
     config: TrainConfig,
     source: ModelSource,
     model: UNet,
-    optim: ModuleOptimizer,
+    optim: AdamW,
     step: usize,
     rng: ChaCha8Rng,
     device: Device,
@@ -339,7 +329,7 @@ impl Trainer {
             config,
             source,
             model,
-            optim: optimizer(),
+            optim: AdamW::reference(),
             step: 0,
             device,
             schedule: Schedule::paper(),
@@ -465,10 +455,11 @@ impl Trainer {
         }
         let grads = GradientsParams::from_grads(loss.backward(), &self.model);
         let lr = self.config.lr_at(self.step);
-        self.model = self.optim.step(lr, self.model.clone(), grads);
+        let (model, values) = self.optim.step(lr, self.model.clone(), grads);
+        self.model = model;
         self.step += 1;
         if let Some(ema) = &mut self.ema {
-            ema.update(&self.model, self.step);
+            ema.update_with(&values, self.step);
         }
         Ok(value)
     }
@@ -536,11 +527,7 @@ impl Trainer {
             serde_json::to_value(&state)
                 .map_err(|e| Error::Invalid(format!("cannot serialize the trainer state: {e}")))?,
         );
-        let optim = self.optim.into_bytes().map_err(|e| Error::Corrupt {
-            path: path.to_path_buf(),
-            reason: format!("cannot serialize the optimizer state: {e}"),
-        })?;
-        let mut blobs = vec![(OPTIMIZER_TENSOR.to_string(), optim.to_vec())];
+        let mut blobs = vec![(OPTIMIZER_TENSOR.to_string(), self.optim.to_bytes())];
         if let Some(ema) = &self.ema {
             blobs.push((EMA_TENSOR.to_string(), ema.to_bytes()));
         }
@@ -585,9 +572,9 @@ impl Trainer {
         let blob = raw
             .blob(OPTIMIZER_TENSOR)?
             .ok_or_else(|| corrupt("the optimizer state is missing"))?;
-        let optim = optimizer()
-            .from_bytes(Bytes::from_bytes_vec(blob))
-            .map_err(|e| corrupt(&format!("unreadable optimizer state: {e}")))?;
+        let optim = AdamW::reference()
+            .with_state(&blob)
+            .map_err(|e| corrupt(&e.to_string()))?;
         let ema = raw.weight_average(&model)?;
         Ok(Self {
             ema,

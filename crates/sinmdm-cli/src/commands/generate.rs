@@ -12,11 +12,19 @@ use sinmdm::{GenerateOptions, Generator};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
+/// Respaced ancestral steps when `--sampler ddpm` comes without `--steps`: as good as the full
+/// 1000-step chain within the seed noise (`bench/results/sampling_curve.md`) and the best
+/// fidelity per second of the samplers measured (10 s of motion in under a second with the
+/// `fast` preset).
+pub const DEFAULT_DDPM_STEPS: usize = 100;
+
 /// The sampler the flags ask for.
 pub fn sampler_of(kind: SamplerArg, steps: Option<usize>) -> Result<SamplerKind> {
     Ok(match (kind, steps) {
-        (SamplerArg::Ddpm, None | Some(1000)) => SamplerKind::Ddpm,
-        (SamplerArg::Ddpm, Some(k)) => SamplerKind::RespacedDdpm { steps: k },
+        (SamplerArg::Ddpm, Some(1000)) => SamplerKind::Ddpm,
+        (SamplerArg::Ddpm, k) => SamplerKind::RespacedDdpm {
+            steps: k.unwrap_or(DEFAULT_DDPM_STEPS),
+        },
         (SamplerArg::Ddim, k) => SamplerKind::Ddim {
             steps: k.unwrap_or(50),
         },

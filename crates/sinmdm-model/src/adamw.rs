@@ -1,0 +1,312 @@
+//! AdamW with decoupled weight decay, the reference's optimizer (`torch.optim.AdamW`), on host
+//! buffers. Per parameter tensor, with its own step count t (a tensor that gets no gradient in a
+//! step is left as it is, optimizer state included, as torch and Burn do):
+//!
+//! ```text
+//! m ← β1·m + (1 − β1)·g        v ← β2·v + (1 − β2)·g²
+//! p ← p·(1 − lr·λ) − lr · (m / (1 − β1^t)) / (√(v / (1 − β2^t)) + ε)
+//! ```
+//!
+//! in f32, in the order Burn's `AdamW` computes it (the unit test holds the two together).
+//!
+//! Why not Burn's `AdamW`: it runs about a dozen element-wise tensor ops per parameter tensor,
+//! and at the CPU preset's sizes (72 tensors, 1.4 M floats, none above Flex's 256k-element
+//! threshold for parallel element-wise ops) each runs on one thread and allocates: 7.7 ms of an
+//! 84 ms step. Here every parameter and gradient is read once, all tensors are updated in
+//! parallel, and the new values are handed on (the weight average uses them instead of reading
+//! the network again).
+//!
+//! The state serialises to one little-endian blob for checkpoints ([`AdamW::to_bytes`]).
+
+use burn::module::{Module, ModuleMapper, ModuleVisitor, Param};
+use burn::optim::GradientsParams;
+use burn::prelude::*;
+use rayon::prelude::*;
+
+use crate::error::{Error, Result};
+use crate::unet::UNet;
+
+/// First bytes of a serialised state (a checkpoint's optimizer blob).
+const MAGIC: &[u8; 13] = b"SINMDM-ADAMW1";
+
+/// The optimizer: hyper-parameters and one state per parameter tensor, in module visit order.
+#[derive(Clone, Debug, PartialEq)]
+pub struct AdamW {
+    beta_1: f32,
+    beta_2: f32,
+    epsilon: f32,
+    weight_decay: f32,
+    states: Vec<State>,
+}
+
+/// One parameter tensor's moments; empty before its first gradient.
+#[derive(Clone, Debug, Default, PartialEq)]
+struct State {
+    time: u32,
+    m: Vec<f32>,
+    v: Vec<f32>,
+}
+
+/// Every float parameter's values (and gradient, taken out of `grads`), in visit order.
+struct Collect<'a> {
+    grads: &'a mut GradientsParams,
+    values: Vec<Vec<f32>>,
+    gradients: Vec<Option<Vec<f32>>>,
+}
+
+impl ModuleVisitor for Collect<'_> {
+    fn visit_float<const D: usize>(&mut self, param: &Param<Tensor<D>>) {
+        // A float parameter always converts to f32; an empty vector (never seen) would make the
+        // update skip it rather than mix parameters up.
+        let host = |t: Tensor<D>| t.into_data().try_into_vec_as::<f32>().unwrap_or_default();
+        self.values.push(host(param.val()));
+        self.gradients
+            .push(self.grads.remove::<D>(param.id).map(host));
+    }
+}
+
+/// Writes the updated values back into the parameters that had a gradient.
+struct Assign {
+    updated: std::vec::IntoIter<(Vec<f32>, bool)>,
+}
+
+impl ModuleMapper for Assign {
+    fn map_float<const D: usize>(&mut self, param: Param<Tensor<D>>) -> Param<Tensor<D>> {
+        match self.updated.next() {
+            Some((values, true)) => param.map(|t| {
+                let (shape, device) = (t.shape(), t.device());
+                let tracked = t.is_require_grad();
+                let t = Tensor::from_data(TensorData::new(values, shape), &device);
+                if tracked { t.require_grad() } else { t }
+            }),
+            _ => param,
+        }
+    }
+}
+
+impl AdamW {
+    /// The reference's settings: β = (0.9, 0.999), ε = 1e-8, no weight decay.
+    pub fn reference() -> Self {
+        Self::new(0.9, 0.999, 1e-8, 0.0)
+    }
+
+    /// AdamW with these hyper-parameters and no state yet.
+    pub fn new(beta_1: f32, beta_2: f32, epsilon: f32, weight_decay: f32) -> Self {
+        Self {
+            beta_1,
+            beta_2,
+            epsilon,
+            weight_decay,
+            states: Vec::new(),
+        }
+    }
+
+    /// One step at learning rate `lr`: returns the updated network and every parameter's new
+    /// values in visit order (for [`crate::ema::Ema::update_with`]).
+    pub fn step(
+        &mut self,
+        lr: f64,
+        model: UNet,
+        mut grads: GradientsParams,
+    ) -> (UNet, Vec<Vec<f32>>) {
+        let mut c = Collect {
+            grads: &mut grads,
+            values: Vec::new(),
+            gradients: Vec::new(),
+        };
+        model.visit(&mut c);
+        let (mut values, gradients) = (c.values, c.gradients);
+        self.states.resize_with(values.len(), State::default);
+        let hyper = (self.beta_1, self.beta_2, self.epsilon, self.weight_decay);
+        values
+            .par_iter_mut()
+            .zip(&gradients)
+            .zip(&mut self.states)
+            .for_each(|((p, g), state)| {
+                if let Some(g) = g.as_deref().filter(|g| g.len() == p.len()) {
+                    update(p, g, state, lr, hyper);
+                }
+            });
+        let updated: Vec<(Vec<f32>, bool)> = values
+            .iter()
+            .zip(&gradients)
+            .map(|(v, g)| (v.clone(), g.is_some()))
+            .collect();
+        let model = model.map(&mut Assign {
+            updated: updated.into_iter(),
+        });
+        (model, values)
+    }
+
+    /// The state as one little-endian blob: magic, tensor count, then per tensor its step count,
+    /// length and the two moments.
+    pub fn to_bytes(&self) -> Vec<u8> {
+        let mut out = MAGIC.to_vec();
+        out.extend((self.states.len() as u64).to_le_bytes());
+        for s in &self.states {
+            out.extend(s.time.to_le_bytes());
+            out.extend((s.m.len() as u64).to_le_bytes());
+            for x in s.m.iter().chain(&s.v) {
+                out.extend(x.to_le_bytes());
+            }
+        }
+        out
+    }
+
+    /// Restores the state of [`AdamW::to_bytes`] into an optimizer with `self`'s settings.
+    pub fn with_state(mut self, bytes: &[u8]) -> Result<Self> {
+        let bad = |why: &str| Error::Invalid(format!("the optimizer state {why}"));
+        let rest = bytes.strip_prefix(MAGIC.as_slice()).ok_or_else(|| {
+            bad(
+                "is not sinmdm's AdamW state (a checkpoint of an older sinmdm, whose optimizer \
+                 state was Burn's record: start the run again without --resume)",
+            )
+        })?;
+        let mut r = Reader(rest);
+        let count = r.u64().ok_or_else(|| bad("is truncated"))? as usize;
+        let mut states = Vec::with_capacity(count.min(1 << 16));
+        for _ in 0..count {
+            let time = r.u32().ok_or_else(|| bad("is truncated"))?;
+            let n = r.u64().ok_or_else(|| bad("is truncated"))? as usize;
+            let m = r.floats(n).ok_or_else(|| bad("is truncated"))?;
+            let v = r.floats(n).ok_or_else(|| bad("is truncated"))?;
+            states.push(State { time, m, v });
+        }
+        if !r.0.is_empty() {
+            return Err(bad("has trailing bytes"));
+        }
+        self.states = states;
+        Ok(self)
+    }
+}
+
+/// The update of one parameter tensor, in place. `lr` in f64 as Burn takes it (its decay factor
+/// is formed in f64, the rest in f32).
+fn update(p: &mut [f32], g: &[f32], s: &mut State, lr: f64, hyper: (f32, f32, f32, f32)) {
+    let (b1, b2, eps, wd) = hyper;
+    if s.m.len() != p.len() {
+        // First gradient: zero moments, so the first update gives (1 − β)·g and (1 − β)·g², the
+        // initialisation of torch and Burn (0·β adds exactly nothing).
+        s.m = vec![0.0; p.len()];
+        s.v = vec![0.0; p.len()];
+        s.time = 0;
+    }
+    s.time += 1;
+    let t = s.time as i32;
+    let (f1, f2) = (1.0 - b1, 1.0 - b2);
+    let (c1, c2) = (1.0 - b1.powi(t), 1.0 - b2.powi(t));
+    let decay = (1.0 - lr * f64::from(wd)) as f32;
+    let lr = lr as f32;
+    for (((p, &g), m), v) in p.iter_mut().zip(g).zip(&mut s.m).zip(&mut s.v) {
+        *m = *m * b1 + g * f1;
+        *v = *v * b2 + (g * g) * f2;
+        let delta = (*m / c1) / ((*v / c2).sqrt() + eps);
+        let decayed = if wd == 0.0 { *p } else { *p * decay };
+        *p = decayed - delta * lr;
+    }
+}
+
+/// A cursor over little-endian bytes.
+struct Reader<'a>(&'a [u8]);
+
+impl Reader<'_> {
+    fn take<const N: usize>(&mut self) -> Option<[u8; N]> {
+        let (head, rest) = self.0.split_first_chunk::<N>()?;
+        self.0 = rest;
+        Some(*head)
+    }
+    fn u32(&mut self) -> Option<u32> {
+        self.take::<4>().map(u32::from_le_bytes)
+    }
+    fn u64(&mut self) -> Option<u64> {
+        self.take::<8>().map(u64::from_le_bytes)
+    }
+    fn floats(&mut self, n: usize) -> Option<Vec<f32>> {
+        let bytes = self.0.get(..n.checked_mul(4)?)?;
+        self.0 = &self.0[bytes.len()..];
+        Some(
+            bytes
+                .chunks_exact(4)
+                .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+                .collect(),
+        )
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::UNetConfig;
+    use burn::optim::AdamWConfig;
+
+    /// A fixed input (no RNG: the backend's is process-global and other tests draw from it).
+    fn loss(model: &UNet, dev: &Device) -> Tensor<1> {
+        let data: Vec<f32> = (0..2 * 6 * 16).map(|i| (i as f32 * 0.37).sin()).collect();
+        let x = Tensor::<3>::from_data(TensorData::new(data, [2, 6, 16]), dev);
+        let t = Tensor::<1, Int>::from_data(TensorData::new(vec![3i64, 700], [2]), dev);
+        (model.forward(x.clone(), t) - x).square().mean()
+    }
+
+    fn params(model: &UNet) -> Vec<f32> {
+        struct All(Vec<f32>);
+        impl ModuleVisitor for All {
+            fn visit_float<const D: usize>(&mut self, p: &Param<Tensor<D>>) {
+                self.0
+                    .extend(p.val().into_data().try_into_vec_as::<f32>().unwrap());
+            }
+        }
+        let mut a = All(Vec::new());
+        model.visit(&mut a);
+        a.0
+    }
+
+    #[test]
+    fn matches_burns_adamw_and_round_trips() {
+        let dev = Device::flex().autodiff();
+        let mut cfg = UNetConfig::paper(6).with_width(32);
+        cfg.dropout = 0.0;
+        let start = cfg.init(&dev).unwrap();
+        let before = params(&start);
+        let (mut ours, mut theirs) = (start.clone(), start);
+        let mut ours_opt = AdamW::new(0.9, 0.999, 1e-8, 0.01);
+        let mut burn_opt = AdamWConfig::new()
+            .with_beta_1(0.9)
+            .with_beta_2(0.999)
+            .with_epsilon(1e-8)
+            .with_weight_decay(0.01)
+            .init();
+        for _ in 0..3 {
+            let g = GradientsParams::from_grads(loss(&ours, &dev).backward(), &ours);
+            ours = ours_opt.step(1e-3, ours, g).0;
+            let g = GradientsParams::from_grads(loss(&theirs, &dev).backward(), &theirs);
+            theirs = burn_opt.step(1e-3, theirs, g);
+        }
+        let (a, b) = (params(&ours), params(&theirs));
+        let moved = a.iter().zip(&before).filter(|(x, y)| x != y).count();
+        assert!(
+            moved > 10_000,
+            "only {moved} of {} parameters moved",
+            a.len()
+        );
+        let err = a
+            .iter()
+            .zip(&b)
+            .map(|(x, y)| (x - y).abs())
+            .fold(0.0f32, f32::max);
+        // Three steps of 1e-3 move a weight by up to 3e-3; the two agree to rounding.
+        assert!(err < 2e-6, "max parameter difference {err:e}");
+
+        // Training goes on from the state read back exactly as from the original.
+        let back = AdamW::new(0.9, 0.999, 1e-8, 0.01)
+            .with_state(&ours_opt.to_bytes())
+            .unwrap();
+        assert_eq!(back, ours_opt);
+        let bytes = ours_opt.to_bytes();
+        let e = AdamW::reference()
+            .with_state(&bytes[..bytes.len() - 1])
+            .unwrap_err();
+        assert!(e.to_string().contains("truncated"), "{e}");
+        let e = AdamW::reference().with_state(b"burn record").unwrap_err();
+        assert!(e.to_string().contains("older sinmdm"), "{e}");
+    }
+}
