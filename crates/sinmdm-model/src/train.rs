@@ -119,23 +119,22 @@ impl TrainConfig {
 
     /// The CPU recipe, the CLI default: width 128, batch 16 random 64-frame crops (a crop
     /// sees whole motifs at a fraction of the cost: 4.9× more steps per second than whole
-    /// 131-frame clips), 4,000 steps, lr 4e-4 constant, sampling from an exponential average of
+    /// 131-frame clips), 7,000 steps, lr 4e-4 constant, sampling from an exponential average of
     /// the weights (decay 0.999), and four changes from the reference found by the ablation in
-    /// `bench/results/fast_preset.md` (run e11): dropout 0.1 (0.5 under-fits in 4,000 steps), no
-    /// tempo augmentation, Min-SNR-5 loss weighting over t, and ResBlock dilations 2, 3, 4
-    /// (receptive field 35 frames instead of 23, same parameters: the paper's 23 frames are
-    /// shorter than a gait cycle, and the rhythm was lost beyond them). Against the previous
-    /// recipe (DDIM 50 / DDPM 100, three seeds) coverage rises from 78 to 86–89 %, periodicity
-    /// from 0.39–0.41 to 0.44–0.46, foot skate falls from 0.57 to 0.49 m/s; the nearest-frame
-    /// distance moves from 0.207 to 0.226 / 0.214 (within 1.25× GenMM's 0.191). 5–12 minutes on
-    /// a 2-core CPU (6–13 steps/s measured).
+    /// `bench/results/fast_preset.md`: dropout 0.1 (0.5 under-fits in a CPU budget), no tempo
+    /// augmentation, Min-SNR-5 loss weighting over t, and ResBlock dilations 2, 4, 8 (receptive
+    /// field 45 frames instead of 23, same parameters: the paper's 23 frames are shorter than a
+    /// gait cycle, and the rhythm was lost beyond them). On the CMU walk, sampled with respaced
+    /// DDPM 100 (seven seeds), 6,000 steps gave nearest-frame distance 0.238, periodicity 0.670
+    /// and 8,000 steps 0.218 / 0.717 (GenMM 0.191 / 0.733); 7,000 fits 10 minutes on a 2-core
+    /// CPU at the slowest rate measured here (12.9 steps/s; 17 on a quiet hour).
     pub fn fast(channels: usize) -> Self {
         let mut unet = UNetConfig::paper(channels).with_width(128);
         unet.dropout = 0.1;
-        unet.dilations = [2, 3, 4];
+        unet.dilations = [2, 4, 8];
         Self {
             unet,
-            steps: 4_000,
+            steps: 7_000,
             batch: 16,
             lr: 4e-4,
             lr_gamma: None,
@@ -614,7 +613,7 @@ mod tests {
         assert_eq!(TrainConfig::tiny(3).lr_at(100), 2e-3);
         // The CPU preset of the ablation (bench/results/fast_preset.md, run e11).
         let f = TrainConfig::fast(174);
-        assert_eq!((f.unet.model_channels, f.batch, f.steps), (128, 16, 4_000));
+        assert_eq!((f.unet.model_channels, f.batch, f.steps), (128, 16, 7_000));
         assert_eq!(
             (f.unet.dropout, f.augment, f.min_snr),
             (0.1, false, Some(5.0))
@@ -622,7 +621,7 @@ mod tests {
         assert_eq!((f.crop, f.ema), (Some(64), Some(0.999)));
         assert_eq!(
             (f.unet.dilations, f.unet.receptive_field()),
-            ([2, 3, 4], 35)
+            ([2, 4, 8], 45)
         );
     }
 
