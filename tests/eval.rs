@@ -378,7 +378,12 @@ fn eval_model_samples_and_scores() {
     assert_eq!(j["info"]["gt_frames"], 131);
     assert_eq!(j["info"]["sample_frames"], 262);
     assert_eq!(j["info"]["seed"], 10);
-    assert!(j["info"]["sampler"].as_str().unwrap().contains("RespacedDdpm { steps: 4 }"));
+    assert!(
+        j["info"]["sampler"]
+            .as_str()
+            .unwrap()
+            .contains("RespacedDdpm { steps: 4 }")
+    );
     assert!(
         j["info"]["sources"]["model"]
             .as_str()
