@@ -14,7 +14,9 @@
 //! threshold for parallel element-wise ops) each runs on one thread and allocates: 7.7 ms of an
 //! 84 ms step. Here every parameter and gradient is read once, all tensors are updated in
 //! parallel, and the new values are handed on (the weight average uses them instead of reading
-//! the network again).
+//! the network again). On a GPU device this is a device → host → device copy of every parameter
+//! each step (as the weight average already is): there, Burn's on-device optimizer would be the
+//! better design.
 //!
 //! The state serialises to one little-endian blob for checkpoints ([`AdamW::to_bytes`]).
 
@@ -118,20 +120,20 @@ impl AdamW {
         let (mut values, gradients) = (c.values, c.gradients);
         self.states.resize_with(values.len(), State::default);
         let hyper = (self.beta_1, self.beta_2, self.epsilon, self.weight_decay);
-        values
+        // Which tensors were updated (had a gradient of their own size): only those are written.
+        let done: Vec<bool> = values
             .par_iter_mut()
             .zip(&gradients)
             .zip(&mut self.states)
-            .for_each(|((p, g), state)| {
-                if let Some(g) = g.as_deref().filter(|g| g.len() == p.len()) {
+            .map(|((p, g), state)| match g.as_deref() {
+                Some(g) if g.len() == p.len() && !p.is_empty() => {
                     update(p, g, state, lr, hyper);
+                    true
                 }
-            });
-        let updated: Vec<(Vec<f32>, bool)> = values
-            .iter()
-            .zip(&gradients)
-            .map(|(v, g)| (v.clone(), g.is_some()))
+                _ => false,
+            })
             .collect();
+        let updated: Vec<(Vec<f32>, bool)> = values.iter().cloned().zip(done).collect();
         let model = model.map(&mut Assign {
             updated: updated.into_iter(),
         });

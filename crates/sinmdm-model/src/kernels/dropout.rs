@@ -116,7 +116,8 @@ mod fast {
         let u = Tensor::<1>::random([2], Distribution::Default, device)
             .into_data()
             .try_into_vec::<f32>()
-            .unwrap_or_default();
+            // A float tensor on Flex is f32; a silent fallback would repeat one mask every call.
+            .expect("a float tensor converts to f32");
         u.iter().fold(0x5EED_u64, |acc, v| {
             splitmix64(acc ^ u64::from(v.to_bits()))
         })
