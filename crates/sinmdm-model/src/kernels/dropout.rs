@@ -10,7 +10,6 @@
 //! reproducible, independent of the thread count.
 
 use burn::prelude::*;
-use burn::tensor::Distribution;
 
 /// `x · m / (1 − p)` with a fresh Bernoulli(1 − p) mask `m`, on an autodiff device; `x` itself
 /// otherwise or when `p = 0`.
@@ -32,17 +31,17 @@ pub fn dropout(x: Tensor<3>, p: f64) -> Tensor<3> {
     dropout_reference(x, p)
 }
 
-/// The same with Burn's generic ops (a Bernoulli tensor); the fallback for other backends.
+/// Burn's own `Dropout` (a Bernoulli tensor and two multiplies); the fallback for other
+/// backends.
 pub fn dropout_reference(x: Tensor<3>, p: f64) -> Tensor<3> {
-    let keep = 1.0 - p;
-    let mask = x.random_like(Distribution::Bernoulli(keep));
-    x * mask * (1.0 / keep)
+    burn::nn::DropoutConfig::new(p).init().forward(x)
 }
 
 /// The Flex fast path: the hashed mask, its forward and backward, and the autodiff op.
 #[cfg(feature = "flex")]
 mod fast {
     use super::*;
+    use burn::tensor::Distribution;
     use burn_autodiff::checkpoint::base::Checkpointer;
     use burn_autodiff::checkpoint::strategy::NoCheckpointing;
     use burn_autodiff::grads::Gradients;
