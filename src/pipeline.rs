@@ -5,7 +5,7 @@
 use serde::{Deserialize, Serialize};
 use sinmdm_model::features::{FeatureBatch, Features as ModelFeatures};
 use sinmdm_model::model_file::{ModelFile, ModelSource};
-use sinmdm_model::sampler::{self, SampleHooks, SampleOptions, SamplerKind};
+use sinmdm_model::sampler::{self, ChannelBounds, SampleHooks, SampleOptions, SamplerKind};
 use sinmdm_model::schedule::Schedule;
 use sinmdm_model::unet::UNet;
 use sinmdm_motion::metrics::Features as MotionFeatures;
@@ -269,12 +269,19 @@ impl GenerateOptions {
 }
 
 /// A loaded model, ready to sample. Holds no file handles.
+///
+/// Sampling clamps the prediction x̂0 at every step to the ranges the representation can hold
+/// (contact labels in [0, 1], pads 0, 6D entries in [−1, 1]; see
+/// [`representation::Layout::value_bounds`]), so contact labels come out valid; the reference
+/// samples unclipped, which [`Generator::set_clamp`]`(false)` reproduces.
 pub struct Generator {
     file: ModelFile,
     unet: UNet,
     meta: MotionMeta,
     device: burn::prelude::Device,
     schedule: Schedule,
+    bounds: ChannelBounds,
+    clamp: bool,
 }
 
 impl Generator {
@@ -306,13 +313,32 @@ impl Generator {
                 ),
             });
         }
+        let (lo, hi) = meta
+            .representation
+            .layout
+            .value_bounds()
+            .into_iter()
+            .unzip();
         Ok(Generator {
+            bounds: ChannelBounds::new(lo, hi)?,
+            clamp: true,
             file,
             unet,
             meta,
             device: device.clone(),
             schedule: Schedule::paper(),
         })
+    }
+
+    /// Whether sampling clamps x̂0 to the representation's ranges (on by default; off samples
+    /// as the reference does).
+    pub fn set_clamp(&mut self, on: bool) {
+        self.clamp = on;
+    }
+
+    /// Whether sampling clamps x̂0 (see [`Generator::set_clamp`]).
+    pub fn clamps(&self) -> bool {
+        self.clamp
     }
 
     /// The model file's description.
@@ -342,9 +368,13 @@ impl Generator {
                 opts.count, opts.frames
             )));
         }
+        let mut hooks = opts.hooks.clone();
+        if self.clamp && hooks.bounds.is_none() {
+            hooks.bounds = Some(self.bounds.clone());
+        }
         let so = SampleOptions::new(opts.count, opts.frames, opts.seed)
             .with_sampler(opts.sampler)
-            .with_hooks(opts.hooks.clone());
+            .with_hooks(hooks);
         Ok(sampler::sample(
             &self.unet,
             &self.schedule,

@@ -211,7 +211,10 @@ impl<G: Borrow<Generator>> MotionStream<G> {
             count: 1,
             seed: self.opts.seed.wrapping_add(self.chunks),
             sampler: self.opts.sampler,
-            hooks: SampleHooks { keep, ilvr: None },
+            hooks: SampleHooks {
+                keep,
+                ..SampleHooks::default()
+            },
         };
         let batch = gen_ref.sample_features(&opts, &mut |_, _| {})?;
         let features = batch.item(0);

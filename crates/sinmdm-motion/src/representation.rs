@@ -132,6 +132,39 @@ impl Layout {
         SLOT_WIDTH * self.slots.len()
     }
 
+    /// The closed range each channel of an encoded motion lies in, `(lo, hi)` per channel
+    /// (infinite where unbounded): a row-6D entry in [−1, 1] (an entry of a rotation matrix), a
+    /// contact label in [0, 1], every pad exactly 0; translations and the root's velocity and
+    /// height are unbounded.
+    ///
+    /// ```
+    /// use sinmdm_motion::representation::{Layout, Slot, SlotKind};
+    /// let layout = Layout {
+    ///     slots: vec![
+    ///         Slot { kind: SlotKind::Contact { joint: 3 }, offset: 0 },
+    ///         Slot { kind: SlotKind::Root, offset: 6 },
+    ///     ],
+    /// };
+    /// let b = layout.value_bounds();
+    /// assert_eq!((b[0], b[1]), ((0.0, 1.0), (0.0, 0.0)));
+    /// assert_eq!(b[6], (f32::NEG_INFINITY, f32::INFINITY));
+    /// assert_eq!(b[9], (0.0, 0.0));
+    /// ```
+    pub fn value_bounds(&self) -> Vec<(f32, f32)> {
+        const FREE: (f32, f32) = (f32::NEG_INFINITY, f32::INFINITY);
+        const PAD: (f32, f32) = (0.0, 0.0);
+        let mut out = Vec::with_capacity(self.channels());
+        for slot in &self.slots {
+            let slot_bounds = match slot.kind {
+                SlotKind::Rotation { .. } => [(-1.0, 1.0); SLOT_WIDTH],
+                SlotKind::Contact { .. } => [(0.0, 1.0), PAD, PAD, PAD, PAD, PAD],
+                SlotKind::Translation { .. } | SlotKind::Root => [FREE, FREE, FREE, PAD, PAD, PAD],
+            };
+            out.extend(slot_bounds);
+        }
+        out
+    }
+
     /// The channels the metrics compare: `[0, C − 6)`, everything but the root slot.
     pub fn metric_channels(&self) -> Range<usize> {
         0..self.channels().saturating_sub(SLOT_WIDTH)
@@ -887,6 +920,37 @@ mod tests {
             channels_for_joints(&meta, &[0]),
             (0..6).chain(60..66).collect::<Vec<_>>()
         );
+    }
+
+    #[test]
+    fn encoded_features_lie_in_the_value_bounds() {
+        let generic = encode(
+            &animate(small_skeleton(), 60, &[5]),
+            &EncodeOptions::default(),
+        );
+        let mixamo = encode(
+            &animate(mixamo_skeleton(false), 60, &[]),
+            &EncodeOptions {
+                layout: LayoutKind::Mixamo,
+                ..EncodeOptions::default()
+            },
+        );
+        for (features, meta) in [generic.unwrap(), mixamo.unwrap()] {
+            let bounds = meta.layout.value_bounds();
+            assert_eq!(bounds.len(), features.dim());
+            let mut pinned = 0;
+            for t in 0..features.frames() {
+                for (c, (&v, &(lo, hi))) in features.row(t).iter().zip(&bounds).enumerate() {
+                    assert!(
+                        lo <= v && v <= hi,
+                        "frame {t} channel {c}: {v} ∉ [{lo}, {hi}]"
+                    );
+                    pinned += usize::from(lo == hi);
+                }
+            }
+            // Every slot but the rotations carries pads that the bounds pin to 0.
+            assert!(pinned > 0);
+        }
     }
 
     #[test]

@@ -230,8 +230,9 @@ fn eval_model(
     opts: &EvalOptions,
 ) -> Result<EvalReport> {
     let device = device_of(args.device)?;
-    let generator =
+    let mut generator =
         Generator::load(model, &device).with_context(|| format!("loading {}", model.display()))?;
+    generator.set_clamp(!args.no_clamp);
     let (gt, warnings) = model_gt(&generator, gt_path)?;
     warnings.iter().for_each(|w| eprintln!("warning: {w}"));
     let count = samples_of(args)?;
@@ -257,6 +258,7 @@ fn eval_model(
     let meta = &generator.meta().representation;
     let mut report = scoring::score(&gt, &samples, meta, opts)?;
     report.set_info("sampler", format!("{sampler:?}"));
+    report.set_info("clamp_x0", generator.clamps());
     report.set_info(
         "sources",
         serde_json::json!({

@@ -111,8 +111,9 @@ pub fn write_sidecar(output: &Path, value: &serde_json::Value) -> Result<()> {
 pub fn run(args: GenerateArgs) -> Result<()> {
     let format = output_format(&args.output, args.format)?;
     let device = device_of(args.device)?;
-    let generator = Generator::load(&args.model, &device)
+    let mut generator = Generator::load(&args.model, &device)
         .with_context(|| format!("loading {}", args.model.display()))?;
+    generator.set_clamp(!args.no_clamp);
     let fps = generator.fps();
     let frames = match (args.seconds, args.frames) {
         (Some(s), _) => {

@@ -34,8 +34,9 @@ pub fn open(model: &Path, output: &Path, args: &SampleArgs) -> Result<Session> {
     let format = output_format(output, args.format)?;
     let sampler = sampler_of(args.sampler, args.steps)?;
     let device = device_of(args.device)?;
-    let generator =
+    let mut generator =
         Generator::load(model, &device).with_context(|| format!("loading {}", model.display()))?;
+    generator.set_clamp(!args.no_clamp);
     Ok(Session {
         generator,
         format,

@@ -1,8 +1,8 @@
-//! The two sampling hooks of the applications (MODEL.md §3, §5): (A) the x̂0 blend with a soft
+//! The sampling hooks: the applications' two (MODEL.md §3, §5), (A) the x̂0 blend with a soft
 //! keep-mask K and a reference y, `x̂0 ← x̂0⊙(1−K) + y⊙K` (before the posterior mean), and (B)
 //! ILVR, `x ← x − φ(x) + φ(√ᾱ_i y + √(1−ᾱ_i) ε′)` after a step, with the factor-2 temporal
-//! low-pass φ = U∘D of §5.5. Everything is host f32 on `[N, C, F]` batches whose items share the
-//! `[C, F]` mask and reference.
+//! low-pass φ = U∘D of §5.5; and (C) per-channel bounds on x̂0, applied before (A). Everything is
+//! host f32 on `[N, C, F]` batches whose items share the `[C, F]` mask and reference.
 
 use crate::error::{Error, Result};
 use crate::features::Features;
@@ -52,6 +52,59 @@ impl KeepMask {
         for item in x0_hat.chunks_mut(k.len()) {
             for ((v, &k), &y) in item.iter_mut().zip(k).zip(y) {
                 *v = *v * (1.0 - k) + y * k;
+            }
+        }
+    }
+}
+
+/// Hook (C): clamp every channel of x̂0 to a closed range, at every step.
+///
+/// The reference samples unclipped (`clip_denoised = False`), so a channel with a known range —
+/// a contact label in [0, 1], a zero pad — drifts out of it (the official code produced contact
+/// values from −0.22 to 1.21). Clamping the prediction is DDPM's `clip_denoised` with
+/// per-channel limits: the last step returns x̂0, so the sample lies in the ranges.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ChannelBounds {
+    lo: Vec<f32>,
+    hi: Vec<f32>,
+}
+
+impl ChannelBounds {
+    /// Per-channel limits `lo[c] ≤ hi[c]` (infinite for an unbounded channel).
+    pub fn new(lo: Vec<f32>, hi: Vec<f32>) -> Result<Self> {
+        if lo.len() != hi.len() {
+            return Err(Error::Invalid(format!(
+                "channel bounds: {} lower and {} upper limits",
+                lo.len(),
+                hi.len()
+            )));
+        }
+        let ordered = |c: usize| lo[c].partial_cmp(&hi[c]).is_some_and(|o| o.is_le());
+        if let Some(c) = (0..lo.len()).find(|&c| !ordered(c)) {
+            return Err(Error::Invalid(format!(
+                "channel bounds: channel {c} needs lower limit {} ≤ upper limit {}",
+                lo[c], hi[c]
+            )));
+        }
+        Ok(Self { lo, hi })
+    }
+
+    /// Number of channels C.
+    pub fn channels(&self) -> usize {
+        self.lo.len()
+    }
+
+    /// Clamps every `[C, F]` item of `x0_hat` (`[N, C, F]`, flattened, `frames` = F) in place.
+    pub fn apply(&self, x0_hat: &mut [f32], frames: usize) {
+        let bounded: Vec<usize> = (0..self.lo.len())
+            .filter(|&c| self.lo[c].is_finite() || self.hi[c].is_finite())
+            .collect();
+        for item in x0_hat.chunks_mut(self.lo.len() * frames) {
+            for &c in &bounded {
+                let (lo, hi) = (self.lo[c], self.hi[c]);
+                for v in &mut item[c * frames..(c + 1) * frames] {
+                    *v = v.clamp(lo, hi);
+                }
             }
         }
     }

@@ -23,7 +23,7 @@ use crate::error::{Error, Result};
 use crate::features::FeatureBatch;
 use crate::schedule::Schedule;
 use crate::unet::UNet;
-pub use hooks::{Ilvr, KeepMask};
+pub use hooks::{ChannelBounds, Ilvr, KeepMask};
 
 /// Default number of items per network forward.
 pub const DEFAULT_MAX_BATCH: usize = 16;
@@ -52,6 +52,8 @@ pub struct SampleHooks {
     pub keep: Option<KeepMask>,
     /// (B) ILVR: its reference `[C, F]` must equal the sampled shape.
     pub ilvr: Option<Ilvr>,
+    /// (C) per-channel bounds on x̂0 (applied before the keep-mask): C must match.
+    pub bounds: Option<ChannelBounds>,
 }
 
 /// What to sample.
@@ -218,6 +220,14 @@ pub fn sample_with(
             opts.frames,
         )?;
     }
+    if let Some(b) = &opts.hooks.bounds
+        && b.channels() != channels
+    {
+        return Err(Error::Invalid(format!(
+            "the channel bounds cover {} channels, the model has {channels}",
+            b.channels()
+        )));
+    }
     let (sched, rule) = match opts.sampler {
         SamplerKind::Ddpm => (schedule.clone(), Rule::Ancestral),
         SamplerKind::Ddim { steps } => (respaced::respaced_schedule(schedule, steps)?, Rule::Ddim),
@@ -242,6 +252,9 @@ pub fn sample_with(
                 "the denoiser returned {} values for a batch of {len}",
                 x0_hat.len()
             )));
+        }
+        if let Some(bounds) = &opts.hooks.bounds {
+            bounds.apply(&mut x0_hat, opts.frames);
         }
         if let Some(keep) = &opts.hooks.keep {
             keep.apply(&mut x0_hat);
@@ -339,6 +352,7 @@ mod tests {
         let hooks = SampleHooks {
             keep: Some(KeepMask::new(k, y.clone()).unwrap()),
             ilvr: None,
+            bounds: None,
         };
         for kind in [SamplerKind::Ddpm, SamplerKind::Ddim { steps: 20 }] {
             let opts = SampleOptions::new(3, 6, 1)
@@ -376,12 +390,53 @@ mod tests {
     }
 
     #[test]
+    fn channel_bounds_hold_the_sample_and_leave_other_channels_alone() {
+        let s = Schedule::paper();
+        let plain =
+            SampleOptions::new(3, 16, 2).with_sampler(SamplerKind::RespacedDdpm { steps: 10 });
+        let free = sample_with(&Echo, &s, &plain, &mut |_, _| {}).unwrap();
+        // The echoed noise leaves [0, 1] on channel 0 without the bounds.
+        assert!(
+            free.item_data(0)[..16]
+                .iter()
+                .any(|v| !(0.0..=1.0).contains(v))
+        );
+        let bounds =
+            ChannelBounds::new(vec![0.0, f32::NEG_INFINITY], vec![1.0, f32::INFINITY]).unwrap();
+        let hooks = SampleHooks {
+            bounds: Some(bounds),
+            ..SampleHooks::default()
+        };
+        let out = sample_with(&Echo, &s, &plain.clone().with_hooks(hooks), &mut |_, _| {}).unwrap();
+        for i in 0..3 {
+            let (item, free) = (out.item_data(i), free.item_data(i));
+            assert!(
+                item[..16].iter().all(|v| (0.0..=1.0).contains(v)),
+                "{:?}",
+                &item[..16]
+            );
+            // Echo is elementwise, so the unbounded channel sees exactly the free run.
+            assert_eq!(&item[16..], &free[16..]);
+        }
+        let wrong = SampleHooks {
+            bounds: Some(ChannelBounds::new(vec![0.0], vec![1.0]).unwrap()),
+            ..SampleHooks::default()
+        };
+        let e = sample_with(&Echo, &s, &plain.with_hooks(wrong), &mut |_, _| {}).unwrap_err();
+        assert!(e.to_string().contains("cover 1 channels"), "{e}");
+        assert!(ChannelBounds::new(vec![1.0], vec![0.0]).is_err());
+        assert!(ChannelBounds::new(vec![f32::NAN], vec![0.0]).is_err());
+        assert!(ChannelBounds::new(vec![0.0], vec![]).is_err());
+    }
+
+    #[test]
     fn ilvr_guides_only_above_step_20_and_checks_shapes() {
         let d = fixed(2, 8);
         let y = Features::new(2, 8, vec![0.5; 16]).unwrap();
         let hooks = SampleHooks {
             keep: None,
             ilvr: Some(Ilvr::new(y).unwrap()),
+            bounds: None,
         };
         let opts = SampleOptions::new(1, 8, 5)
             .with_sampler(SamplerKind::RespacedDdpm { steps: 50 })
