@@ -5,11 +5,15 @@
 use serde::{Deserialize, Serialize};
 use sinmdm_model::features::{FeatureBatch, Features as ModelFeatures};
 use sinmdm_model::model_file::{ModelFile, ModelSource};
-use sinmdm_model::sampler::{self, ChannelBounds, SampleHooks, SampleOptions, SamplerKind};
+use sinmdm_model::sampler::{
+    self, ChannelBounds, Rot6Projection, SampleHooks, SampleOptions, SamplerKind,
+};
 use sinmdm_model::schedule::Schedule;
 use sinmdm_model::unet::UNet;
 use sinmdm_motion::metrics::Features as MotionFeatures;
-use sinmdm_motion::representation::{self, EncodeOptions, LayoutKind, RepresentationMeta};
+use sinmdm_motion::representation::{
+    self, EncodeOptions, LayoutKind, RepresentationMeta, SlotKind,
+};
 use sinmdm_motion::resample::{self, ResampleReport};
 use sinmdm_motion::units::{self, Conversion};
 use sinmdm_motion::{Clip, Frames, Motion, Skeleton};
@@ -270,10 +274,13 @@ impl GenerateOptions {
 
 /// A loaded model, ready to sample. Holds no file handles.
 ///
-/// Sampling clamps the prediction x̂0 at every step to the ranges the representation can hold
-/// (contact labels in [0, 1], pads 0, 6D entries in [−1, 1]; see
-/// [`representation::Layout::value_bounds`]), so contact labels come out valid; the reference
-/// samples unclipped, which [`Generator::set_clamp`]`(false)` reproduces.
+/// Sampling projects the prediction x̂0 at every step onto values the representation can hold:
+/// each row-6D group is replaced by the rotation it decodes to (Gram–Schmidt on rows), and every
+/// channel is clamped to its range (contact labels in [0, 1], pads 0; see
+/// [`representation::Layout::value_bounds`]). The last step returns x̂0, so a sample's features
+/// are exactly what decoding reads: orthonormal rotations, valid contact labels. The reference
+/// samples unprojected (`clip_denoised = False`), which [`Generator::set_project`]`(false)`
+/// reproduces.
 pub struct Generator {
     file: ModelFile,
     unet: UNet,
@@ -281,7 +288,8 @@ pub struct Generator {
     device: burn::prelude::Device,
     schedule: Schedule,
     bounds: ChannelBounds,
-    clamp: bool,
+    rot6: Rot6Projection,
+    project: bool,
 }
 
 impl Generator {
@@ -313,15 +321,18 @@ impl Generator {
                 ),
             });
         }
-        let (lo, hi) = meta
-            .representation
-            .layout
-            .value_bounds()
-            .into_iter()
-            .unzip();
+        let layout = &meta.representation.layout;
+        let (lo, hi) = layout.value_bounds().into_iter().unzip();
+        let rot6 = layout
+            .slots
+            .iter()
+            .filter(|s| matches!(s.kind, SlotKind::Rotation { .. }))
+            .map(|s| s.offset)
+            .collect();
         Ok(Generator {
             bounds: ChannelBounds::new(lo, hi)?,
-            clamp: true,
+            rot6: Rot6Projection::new(rot6),
+            project: true,
             file,
             unet,
             meta,
@@ -330,15 +341,15 @@ impl Generator {
         })
     }
 
-    /// Whether sampling clamps x̂0 to the representation's ranges (on by default; off samples
-    /// as the reference does).
-    pub fn set_clamp(&mut self, on: bool) {
-        self.clamp = on;
+    /// Whether sampling projects x̂0 onto the representation's valid values (on by default;
+    /// off samples as the reference does). See [`Generator`].
+    pub fn set_project(&mut self, on: bool) {
+        self.project = on;
     }
 
-    /// Whether sampling clamps x̂0 (see [`Generator::set_clamp`]).
-    pub fn clamps(&self) -> bool {
-        self.clamp
+    /// Whether sampling projects x̂0 (see [`Generator::set_project`]).
+    pub fn projects(&self) -> bool {
+        self.project
     }
 
     /// The model file's description.
@@ -369,8 +380,9 @@ impl Generator {
             )));
         }
         let mut hooks = opts.hooks.clone();
-        if self.clamp && hooks.bounds.is_none() {
-            hooks.bounds = Some(self.bounds.clone());
+        if self.project {
+            hooks.bounds.get_or_insert_with(|| self.bounds.clone());
+            hooks.rot6.get_or_insert_with(|| self.rot6.clone());
         }
         let so = SampleOptions::new(opts.count, opts.frames, opts.seed)
             .with_sampler(opts.sampler)

@@ -198,6 +198,52 @@ fn path_args(parts: &[&dyn AsRef<std::ffi::OsStr>]) -> Vec<std::ffi::OsString> {
 // ---------------------------------------------------------------------------------------------
 // Library properties.
 
+/// The largest violation of the representation's valid values over a batch: rows of each 6D
+/// group off unit length or off orthogonal, channels outside their bounds (contacts, pads).
+fn invalidity(g: &Generator, batch: &[ModelFeatures]) -> f32 {
+    let layout = &g.meta().representation.layout;
+    let bounds = layout.value_bounds();
+    let mut worst = 0f32;
+    for f in batch {
+        for t in 0..f.frames() {
+            let v = |c: usize| f.channel(c)[t];
+            for (c, &(lo, hi)) in bounds.iter().enumerate() {
+                worst = worst.max(lo - v(c)).max(v(c) - hi);
+            }
+            for slot in &layout.slots {
+                if let SlotKind::Rotation { .. } = slot.kind {
+                    let r: Vec<f32> = (0..6).map(|k| v(slot.offset + k)).collect();
+                    let dot =
+                        |a: &[f32], b: &[f32]| a.iter().zip(b).map(|(x, y)| x * y).sum::<f32>();
+                    worst = worst
+                        .max((dot(&r[..3], &r[..3]) - 1.0).abs())
+                        .max((dot(&r[3..], &r[3..]) - 1.0).abs())
+                        .max(dot(&r[..3], &r[3..]).abs());
+                }
+            }
+        }
+    }
+    worst
+}
+
+#[test]
+fn sampling_projects_onto_valid_values_unless_told_not_to() {
+    let mut g = generator();
+    let opts = GenerateOptions {
+        sampler: sinmdm::model::sampler::SamplerKind::RespacedDdpm { steps: 10 },
+        ..GenerateOptions::new(40, 3, 5)
+    };
+    assert!(g.projects());
+    let projected = g.sample_features(&opts, &mut quiet()).unwrap().into_items();
+    let bad = invalidity(&g, &projected);
+    assert!(bad < 1e-5, "projected samples off the valid set by {bad}");
+    g.set_project(false);
+    let raw = g.sample_features(&opts, &mut quiet()).unwrap().into_items();
+    let bad = invalidity(&g, &raw);
+    // A 150-step model's raw prediction is visibly off: the projection is doing the work.
+    assert!(bad > 1e-2, "raw samples off the valid set by only {bad}");
+}
+
 #[test]
 fn inbetween_keeps_the_reference_exactly_and_varies_the_gap() {
     let g = generator();

@@ -91,7 +91,7 @@ pub fn compose(
     let hooks = SampleHooks {
         keep: Some(KeepMask::new(k.clone(), y.clone())?),
         ilvr: None,
-        bounds: None,
+        ..SampleHooks::default()
     };
     let features = sample(generator, frames, sampling, hooks, progress)?;
     let clips = features

@@ -100,7 +100,7 @@ pub fn expand(
     let hooks = SampleHooks {
         keep: Some(KeepMask::new(k.clone(), y.clone())?),
         ilvr: None,
-        bounds: None,
+        ..SampleHooks::default()
     };
     let features = sample(generator, y.frames(), sampling, hooks, progress)?;
     // The first reference frame sits where the reference starts.

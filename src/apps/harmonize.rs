@@ -56,7 +56,7 @@ pub fn harmonize(
     let hooks = SampleHooks {
         keep: None,
         ilvr: Some(Ilvr::new(y0.clone())?),
-        bounds: None,
+        ..SampleHooks::default()
     };
     let features = sample(generator, frames, sampling, hooks, progress)?;
     let clips = features

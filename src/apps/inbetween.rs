@@ -59,7 +59,7 @@ pub fn inbetween(
     let hooks = SampleHooks {
         keep: Some(KeepMask::new(k.clone(), y.clone())?),
         ilvr: None,
-        bounds: None,
+        ..SampleHooks::default()
     };
     let features = sample(generator, frames, sampling, hooks, progress)?;
     let clips = features

@@ -285,10 +285,11 @@ pub struct GenerateArgs {
     /// Denoising steps (default: 100 respaced steps for ddpm, 50 for ddim; 1000 = full ancestral).
     #[arg(long)]
     pub steps: Option<usize>,
-    /// Sample as the reference does, without clamping the prediction to the ranges the
-    /// representation can hold (contact labels in [0, 1], pads 0, 6D entries in [−1, 1]).
+    /// Sample as the reference does, without projecting the prediction x̂0 at every step onto
+    /// values the representation can hold (6D rotations orthonormalized, contact labels clamped
+    /// to [0, 1], pads 0).
     #[arg(long)]
-    pub no_clamp: bool,
+    pub no_project: bool,
     /// Output format (default: from the extension).
     #[arg(long, value_enum)]
     pub format: Option<Format>,
@@ -398,10 +399,11 @@ pub struct EvalArgs {
     /// Denoising steps (default: 100 respaced steps for ddpm, 50 for ddim; 1000 = full ancestral).
     #[arg(long)]
     pub steps: Option<usize>,
-    /// Model mode: sample as the reference does, without clamping the prediction to the ranges the
-    /// representation can hold (contact labels in [0, 1], pads 0, 6D entries in [−1, 1]).
+    /// Model mode: sample as the reference does, without projecting the prediction x̂0 at every
+    /// step onto values the representation can hold (6D rotations orthonormalized, contact
+    /// labels clamped to [0, 1], pads 0).
     #[arg(long)]
-    pub no_clamp: bool,
+    pub no_project: bool,
     /// BVH mode: frame rate both GT and samples are resampled to: a number or `native`.
     #[arg(long, default_value = "30")]
     pub fps: String,
@@ -505,10 +507,11 @@ pub struct SampleArgs {
     /// Denoising steps (default: 100 respaced steps for ddpm, 50 for ddim; 1000 = full ancestral).
     #[arg(long)]
     pub steps: Option<usize>,
-    /// Sample as the reference does, without clamping the prediction to the ranges the
-    /// representation can hold (contact labels in [0, 1], pads 0, 6D entries in [−1, 1]).
+    /// Sample as the reference does, without projecting the prediction x̂0 at every step onto
+    /// values the representation can hold (6D rotations orthonormalized, contact labels clamped
+    /// to [0, 1], pads 0).
     #[arg(long)]
-    pub no_clamp: bool,
+    pub no_project: bool,
     /// Output format: bvh, glb or gltf (default: from the extension).
     #[arg(long, value_enum)]
     pub format: Option<Format>,

@@ -232,7 +232,7 @@ fn eval_model(
     let device = device_of(args.device)?;
     let mut generator =
         Generator::load(model, &device).with_context(|| format!("loading {}", model.display()))?;
-    generator.set_clamp(!args.no_clamp);
+    generator.set_project(!args.no_project);
     let (gt, warnings) = model_gt(&generator, gt_path)?;
     warnings.iter().for_each(|w| eprintln!("warning: {w}"));
     let count = samples_of(args)?;
@@ -258,7 +258,7 @@ fn eval_model(
     let meta = &generator.meta().representation;
     let mut report = scoring::score(&gt, &samples, meta, opts)?;
     report.set_info("sampler", format!("{sampler:?}"));
-    report.set_info("clamp_x0", generator.clamps());
+    report.set_info("project_x0", generator.projects());
     report.set_info(
         "sources",
         serde_json::json!({

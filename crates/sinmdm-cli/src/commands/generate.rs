@@ -113,7 +113,7 @@ pub fn run(args: GenerateArgs) -> Result<()> {
     let device = device_of(args.device)?;
     let mut generator = Generator::load(&args.model, &device)
         .with_context(|| format!("loading {}", args.model.display()))?;
-    generator.set_clamp(!args.no_clamp);
+    generator.set_project(!args.no_project);
     let fps = generator.fps();
     let frames = match (args.seconds, args.frames) {
         (Some(s), _) => {

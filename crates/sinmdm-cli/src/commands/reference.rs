@@ -36,7 +36,7 @@ pub fn open(model: &Path, output: &Path, args: &SampleArgs) -> Result<Session> {
     let device = device_of(args.device)?;
     let mut generator =
         Generator::load(model, &device).with_context(|| format!("loading {}", model.display()))?;
-    generator.set_clamp(!args.no_clamp);
+    generator.set_project(!args.no_project);
     Ok(Session {
         generator,
         format,

@@ -1,8 +1,9 @@
 //! The sampling hooks: the applications' two (MODEL.md §3, §5), (A) the x̂0 blend with a soft
 //! keep-mask K and a reference y, `x̂0 ← x̂0⊙(1−K) + y⊙K` (before the posterior mean), and (B)
 //! ILVR, `x ← x − φ(x) + φ(√ᾱ_i y + √(1−ᾱ_i) ε′)` after a step, with the factor-2 temporal
-//! low-pass φ = U∘D of §5.5; and (C) per-channel bounds on x̂0, applied before (A). Everything is
-//! host f32 on `[N, C, F]` batches whose items share the `[C, F]` mask and reference.
+//! low-pass φ = U∘D of §5.5; and two projections of x̂0 onto valid values, applied before (A):
+//! (D) row-6D groups orthonormalized, then (C) per-channel bounds. Everything is host f32 on
+//! `[N, C, F]` batches whose items share the `[C, F]` mask and reference.
 
 use crate::error::{Error, Result};
 use crate::features::Features;
@@ -110,6 +111,55 @@ impl ChannelBounds {
     }
 }
 
+/// Hook (D): replace every row-6D group of x̂0 by the rotation it decodes to, at every step.
+///
+/// Gram–Schmidt on rows, as decoding does (MOTION.md §3): `a = r₀/‖r₀‖`,
+/// `b = normalize(r₁ − (a·r₁)a)`; a group too degenerate to orthonormalize (‖r₀‖ or the
+/// orthogonal part of r₁ < 1e-8) is left as it is.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Rot6Projection {
+    offsets: Vec<usize>,
+}
+
+impl Rot6Projection {
+    /// The first channels of the row-6D groups (each covers `offset..offset + 6`).
+    pub fn new(offsets: Vec<usize>) -> Self {
+        Self { offsets }
+    }
+
+    /// The channels the groups need: one past the last group's last channel (0 for none).
+    pub fn channels_needed(&self) -> usize {
+        self.offsets.iter().map(|o| o + 6).max().unwrap_or(0)
+    }
+
+    /// Projects every `[C, F]` item of `x0_hat` (`[N, C, F]`, flattened) in place.
+    pub fn apply(&self, x0_hat: &mut [f32], channels: usize, frames: usize) {
+        for item in x0_hat.chunks_mut(channels * frames) {
+            for &o in &self.offsets {
+                let group = &mut item[o * frames..(o + 6) * frames];
+                for t in 0..frames {
+                    let v: [f32; 6] = std::array::from_fn(|k| group[k * frames + t]);
+                    let n0 = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
+                    if n0 < 1e-8 {
+                        continue;
+                    }
+                    let a = [v[0] / n0, v[1] / n0, v[2] / n0];
+                    let d = a[0] * v[3] + a[1] * v[4] + a[2] * v[5];
+                    let r = [v[3] - d * a[0], v[4] - d * a[1], v[5] - d * a[2]];
+                    let n1 = (r[0] * r[0] + r[1] * r[1] + r[2] * r[2]).sqrt();
+                    if n1 < 1e-8 {
+                        continue;
+                    }
+                    let out = [a[0], a[1], a[2], r[0] / n1, r[1] / n1, r[2] / n1];
+                    for (k, value) in out.into_iter().enumerate() {
+                        group[k * frames + t] = value;
+                    }
+                }
+            }
+        }
+    }
+}
+
 /// Hook (B): ILVR low-frequency guidance towards a reference motion.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Ilvr {
@@ -203,6 +253,45 @@ pub fn low_pass(x: &[f32], out: &mut [f32]) {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn rot6_projection_orthonormalizes_rows_and_spares_the_rest() {
+        // One item, C = 8 (a 6D group at channel 1, free channels 0 and 7), F = 3 frames.
+        let (c, f) = (8, 3);
+        let frame_values = [
+            [2.0, 0.0, 0.0, 1.0, 3.0, 0.0],  // r0 scaled, r1 leaning on r0
+            [0.6, 0.8, 0.0, -0.8, 0.6, 0.0], // already a rotation: unchanged
+            [0.0, 0.0, 0.0, 1.0, 0.0, 0.0],  // r0 = 0: degenerate, left as is
+        ];
+        let mut x = vec![0f32; c * f];
+        for (t, v) in frame_values.iter().enumerate() {
+            x[t] = 7.0 + t as f32;
+            x[7 * f + t] = -(t as f32);
+            for k in 0..6 {
+                x[(1 + k) * f + t] = v[k];
+            }
+        }
+        let p = Rot6Projection::new(vec![1]);
+        assert_eq!(p.channels_needed(), 7);
+        p.apply(&mut x, c, f);
+        let group = |t: usize| -> Vec<f32> { (0..6).map(|k| x[(1 + k) * f + t]).collect() };
+        assert_eq!(group(0), vec![1.0, 0.0, 0.0, 0.0, 1.0, 0.0]);
+        let g1 = group(1);
+        for (a, b) in g1.iter().zip(&frame_values[1]) {
+            assert!((a - b).abs() < 1e-6, "{g1:?}");
+        }
+        assert_eq!(group(2), frame_values[2].to_vec());
+        assert_eq!((x[0], x[1], x[2]), (7.0, 8.0, 9.0));
+        assert_eq!((x[7 * f], x[7 * f + 2]), (0.0, -2.0));
+        // A general group: unit rows, orthogonal, row 0 keeps its direction.
+        let mut y = vec![0.3f32, -1.2, 0.5, 0.9, 0.1, 0.7];
+        Rot6Projection::new(vec![0]).apply(&mut y, 6, 1);
+        let dot = |a: &[f32], b: &[f32]| a.iter().zip(b).map(|(u, v)| u * v).sum::<f32>();
+        assert!((dot(&y[..3], &y[..3]) - 1.0).abs() < 1e-6);
+        assert!((dot(&y[3..], &y[3..]) - 1.0).abs() < 1e-6);
+        assert!(dot(&y[..3], &y[3..]).abs() < 1e-6);
+        assert!((y[0] / y[1] - 0.3 / -1.2).abs() < 1e-6);
+    }
 
     #[test]
     fn down_and_up_by_hand() {

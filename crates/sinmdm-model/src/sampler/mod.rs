@@ -23,7 +23,7 @@ use crate::error::{Error, Result};
 use crate::features::FeatureBatch;
 use crate::schedule::Schedule;
 use crate::unet::UNet;
-pub use hooks::{ChannelBounds, Ilvr, KeepMask};
+pub use hooks::{ChannelBounds, Ilvr, KeepMask, Rot6Projection};
 
 /// Default number of items per network forward.
 pub const DEFAULT_MAX_BATCH: usize = 16;
@@ -54,6 +54,8 @@ pub struct SampleHooks {
     pub ilvr: Option<Ilvr>,
     /// (C) per-channel bounds on x̂0 (applied before the keep-mask): C must match.
     pub bounds: Option<ChannelBounds>,
+    /// (D) row-6D groups of x̂0 replaced by the rotations they decode to (before the bounds).
+    pub rot6: Option<Rot6Projection>,
 }
 
 /// What to sample.
@@ -228,6 +230,14 @@ pub fn sample_with(
             b.channels()
         )));
     }
+    if let Some(r) = &opts.hooks.rot6
+        && r.channels_needed() > channels
+    {
+        return Err(Error::Invalid(format!(
+            "the 6D projection needs {} channels, the model has {channels}",
+            r.channels_needed()
+        )));
+    }
     let (sched, rule) = match opts.sampler {
         SamplerKind::Ddpm => (schedule.clone(), Rule::Ancestral),
         SamplerKind::Ddim { steps } => (respaced::respaced_schedule(schedule, steps)?, Rule::Ddim),
@@ -252,6 +262,9 @@ pub fn sample_with(
                 "the denoiser returned {} values for a batch of {len}",
                 x0_hat.len()
             )));
+        }
+        if let Some(rot6) = &opts.hooks.rot6 {
+            rot6.apply(&mut x0_hat, channels, opts.frames);
         }
         if let Some(bounds) = &opts.hooks.bounds {
             bounds.apply(&mut x0_hat, opts.frames);
@@ -352,7 +365,7 @@ mod tests {
         let hooks = SampleHooks {
             keep: Some(KeepMask::new(k, y.clone()).unwrap()),
             ilvr: None,
-            bounds: None,
+            ..SampleHooks::default()
         };
         for kind in [SamplerKind::Ddpm, SamplerKind::Ddim { steps: 20 }] {
             let opts = SampleOptions::new(3, 6, 1)
@@ -436,7 +449,7 @@ mod tests {
         let hooks = SampleHooks {
             keep: None,
             ilvr: Some(Ilvr::new(y).unwrap()),
-            bounds: None,
+            ..SampleHooks::default()
         };
         let opts = SampleOptions::new(1, 8, 5)
             .with_sampler(SamplerKind::RespacedDdpm { steps: 50 })
