@@ -117,32 +117,32 @@ impl TrainConfig {
         }
     }
 
-    /// The CPU recipe, the CLI default: width 128, batch 16 random 64-frame crops (a crop
-    /// sees whole motifs at a fraction of the cost: 4.9× more steps per second than whole
-    /// 131-frame clips), 7,000 steps, lr 4e-4 constant, sampling from an exponential average of
-    /// the weights (decay 0.999), and four changes from the reference found by the ablation in
-    /// `bench/results/fast_preset.md`: dropout 0.1 (0.5 under-fits in a CPU budget), no tempo
-    /// augmentation, Min-SNR-5 loss weighting over t, and ResBlock dilations 2, 4, 8 (receptive
-    /// field 45 frames instead of 23, same parameters: the paper's 23 frames are shorter than a
-    /// gait cycle, and the rhythm was lost beyond them). On the CMU walk, sampled with respaced
-    /// DDPM 100 (seven seeds), 6,000 steps gave nearest-frame distance 0.238, periodicity 0.670
-    /// and 8,000 steps 0.218 / 0.717 (GenMM 0.191 / 0.733); 7,000 fits 10 minutes on a 2-core
-    /// CPU at the slowest rate measured here (12.9 steps/s; 17 on a quiet hour).
+    /// The CPU recipe, the CLI default: width 128, batch 11 random 96-frame crops (a crop
+    /// sees whole motifs at a fraction of the cost of the whole clip), 7,000 steps, lr 4e-4
+    /// constant, sampling from an exponential average of the weights (decay 0.999), and four
+    /// changes from the reference found by the ablation in `bench/results/fast_preset.md`:
+    /// dropout 0.2 (0.5 under-fits in a CPU budget, 0 and 0.1 compose the seen crops worse on
+    /// large skeletons), no tempo augmentation, Min-SNR-5 loss weighting over t, and ResBlock
+    /// dilations 3, 6, 12 (receptive field 59 frames instead of 23, same parameters: the paper's
+    /// 23 frames are shorter than a gait cycle, and the rhythm was lost beyond the field). On the
+    /// CMU walk, sampled with respaced DDPM 100 and the x̂0 projection (seven seeds): nearest-frame
+    /// distance 0.182, periodicity 0.846, range ratio 1.006 (GenMM 0.191 / 0.733 / 0.980); 7,000
+    /// steps of 1,056 frames fit 10 minutes on a 2-core CPU.
     pub fn fast(channels: usize) -> Self {
         let mut unet = UNetConfig::paper(channels).with_width(128);
-        unet.dropout = 0.1;
-        unet.dilations = [2, 4, 8];
+        unet.dropout = 0.2;
+        unet.dilations = [3, 6, 12];
         Self {
             unet,
             steps: 7_000,
-            batch: 16,
+            batch: 11,
             lr: 4e-4,
             lr_gamma: None,
             augment: false,
             seed: 10,
             checkpoint_every: 500,
             smooth_weight: 0.0,
-            crop: Some(64),
+            crop: Some(96),
             ema: Some(0.999),
             min_snr: Some(5.0),
         }
@@ -611,17 +611,17 @@ mod tests {
         assert!((p.lr_at(20_000) - 6.70e-5).abs() < 5e-8);
         assert!((p.lr_at(60_000) - 3.01e-5).abs() < 5e-8);
         assert_eq!(TrainConfig::tiny(3).lr_at(100), 2e-3);
-        // The CPU preset of the ablation (bench/results/fast_preset.md, third session: e13–e15).
+        // The CPU preset of the ablation (bench/results/fast_preset.md, fourth session).
         let f = TrainConfig::fast(174);
-        assert_eq!((f.unet.model_channels, f.batch, f.steps), (128, 16, 7_000));
+        assert_eq!((f.unet.model_channels, f.batch, f.steps), (128, 11, 7_000));
         assert_eq!(
             (f.unet.dropout, f.augment, f.min_snr),
-            (0.1, false, Some(5.0))
+            (0.2, false, Some(5.0))
         );
-        assert_eq!((f.crop, f.ema), (Some(64), Some(0.999)));
+        assert_eq!((f.crop, f.ema), (Some(96), Some(0.999)));
         assert_eq!(
             (f.unet.dilations, f.unet.receptive_field()),
-            ([2, 4, 8], 45)
+            ([3, 6, 12], 59)
         );
     }
 
