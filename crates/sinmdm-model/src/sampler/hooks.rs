@@ -68,6 +68,8 @@ impl KeepMask {
 pub struct ChannelBounds {
     lo: Vec<f32>,
     hi: Vec<f32>,
+    /// The channels with at least one finite limit, found once (apply runs every step).
+    bounded: Vec<usize>,
 }
 
 impl ChannelBounds {
@@ -87,7 +89,10 @@ impl ChannelBounds {
                 lo[c], hi[c]
             )));
         }
-        Ok(Self { lo, hi })
+        let bounded = (0..lo.len())
+            .filter(|&c| lo[c].is_finite() || hi[c].is_finite())
+            .collect();
+        Ok(Self { lo, hi, bounded })
     }
 
     /// Number of channels C.
@@ -97,11 +102,8 @@ impl ChannelBounds {
 
     /// Clamps every `[C, F]` item of `x0_hat` (`[N, C, F]`, flattened, `frames` = F) in place.
     pub fn apply(&self, x0_hat: &mut [f32], frames: usize) {
-        let bounded: Vec<usize> = (0..self.lo.len())
-            .filter(|&c| self.lo[c].is_finite() || self.hi[c].is_finite())
-            .collect();
         for item in x0_hat.chunks_mut(self.lo.len() * frames) {
-            for &c in &bounded {
+            for &c in &self.bounded {
                 let (lo, hi) = (self.lo[c], self.hi[c]);
                 for v in &mut item[c * frames..(c + 1) * frames] {
                     *v = v.clamp(lo, hi);
@@ -113,9 +115,10 @@ impl ChannelBounds {
 
 /// Hook (D): replace every row-6D group of x̂0 by the rotation it decodes to, at every step.
 ///
-/// Gram–Schmidt on rows, as decoding does (MOTION.md §3): `a = r₀/‖r₀‖`,
-/// `b = normalize(r₁ − (a·r₁)a)`; a group too degenerate to orthonormalize (‖r₀‖ or the
-/// orthogonal part of r₁ < 1e-8) is left as it is.
+/// Gram–Schmidt on rows, the same map as decoding's `Rot6::try_to_mat3` in sinmdm-motion (which
+/// this crate does not depend on; MOTION.md §3): `a = r₀/‖r₀‖`, `b = normalize(r₁ − (a·r₁)a)`
+/// (= `(a×r₁)/‖a×r₁‖ × a`); a group too degenerate to orthonormalize (‖r₀‖ or ‖a×r₁‖ < 1e-8, or
+/// NaN) is left as it is, where decoding falls back to the identity.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Rot6Projection {
     offsets: Vec<usize>,
@@ -140,14 +143,14 @@ impl Rot6Projection {
                 for t in 0..frames {
                     let v: [f32; 6] = std::array::from_fn(|k| group[k * frames + t]);
                     let n0 = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
-                    if n0 < 1e-8 {
+                    if n0.is_nan() || n0 < 1e-8 {
                         continue;
                     }
                     let a = [v[0] / n0, v[1] / n0, v[2] / n0];
                     let d = a[0] * v[3] + a[1] * v[4] + a[2] * v[5];
                     let r = [v[3] - d * a[0], v[4] - d * a[1], v[5] - d * a[2]];
                     let n1 = (r[0] * r[0] + r[1] * r[1] + r[2] * r[2]).sqrt();
-                    if n1 < 1e-8 {
+                    if n1.is_nan() || n1 < 1e-8 {
                         continue;
                     }
                     let out = [a[0], a[1], a[2], r[0] / n1, r[1] / n1, r[2] / n1];
@@ -283,6 +286,10 @@ mod tests {
         assert_eq!(group(2), frame_values[2].to_vec());
         assert_eq!((x[0], x[1], x[2]), (7.0, 8.0, 9.0));
         assert_eq!((x[7 * f], x[7 * f + 2]), (0.0, -2.0));
+        // A NaN group is left alone too (decoding's guard), not spread into NaN rows.
+        let mut nan = vec![f32::NAN, 0.0, 0.0, 0.0, 1.0, 0.0];
+        Rot6Projection::new(vec![0]).apply(&mut nan, 6, 1);
+        assert!(nan[0].is_nan() && nan[1..] == [0.0, 0.0, 0.0, 1.0, 0.0]);
         // A general group: unit rows, orthogonal, row 0 keeps its direction.
         let mut y = vec![0.3f32, -1.2, 0.5, 0.9, 0.1, 0.7];
         Rot6Projection::new(vec![0]).apply(&mut y, 6, 1);
