@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Steps-vs-quality curve of the samplers for one model: `sinmdm eval MODEL --gt CLIP` with DDIM
 # (η = 0) at K = 10, 25, 50, 100 respaced steps, respaced ancestral DDPM at 50, 100, 250 and the
-# full 1000-step DDPM, same seeds and
+# full 1000-step DDPM, SDE-DPM-Solver++(2M) at 10, 25, 50, 100, same seeds and
 # sample count, plus the sampling time of each. Writes a Markdown table of the means over the seeds
 # (one seed moves periodicity by ±0.09: use several).
 #
@@ -17,7 +17,8 @@ SAMPLES=${SAMPLES:-10}
 SEEDS=${SEEDS:-10 11 12}
 [ -x "$SINMDM" ] || { echo "no $SINMDM: cargo build --release -p sinmdm-cli" >&2; exit 1; }
 tmp=$(mktemp -d)
-RUNS=("ddim 10" "ddim 25" "ddim 50" "ddim 100" "ddpm 50" "ddpm 100" "ddpm 250" "ddpm 1000")
+RUNS=("ddim 10" "ddim 25" "ddim 50" "ddim 100" "ddpm 50" "ddpm 100" "ddpm 250" "ddpm 1000"
+  "dpm2m-sde 10" "dpm2m-sde 25" "dpm2m-sde 50" "dpm2m-sde 100")
 for run in "${RUNS[@]}"; do
   read -r sampler steps <<<"$run"
   for seed in $SEEDS; do

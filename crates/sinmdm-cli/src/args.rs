@@ -258,6 +258,9 @@ pub enum SamplerArg {
     Ddpm,
     /// DDIM, eta = 0, on respaced steps.
     Ddim,
+    /// SDE-DPM-Solver++(2M): the ancestral step with a second-order correction, on respaced
+    /// steps (100 unless --steps).
+    Dpm2mSde,
 }
 
 /// `sinmdm generate`

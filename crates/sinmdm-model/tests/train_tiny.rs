@@ -113,7 +113,7 @@ fn tiny_training_learns_and_samples() {
         "loss did not drop enough: {first} -> {last}"
     );
 
-    // Samples: respaced DDIM and respaced DDPM, 30 steps.
+    // Samples: respaced DDIM, respaced DDPM and SDE-DPM-Solver++(2M), 30 steps.
     let schedule = Schedule::paper();
     let model = trainer.inference_model();
     let mut rng = ChaCha8Rng::seed_from_u64(99);
@@ -125,6 +125,7 @@ fn tiny_training_learns_and_samples() {
     for kind in [
         SamplerKind::Ddim { steps: 30 },
         SamplerKind::RespacedDdpm { steps: 30 },
+        SamplerKind::Dpm2mSde { steps: 30 },
     ] {
         let opts = SampleOptions::new(4, F, 5).with_sampler(kind);
         let mut calls = 0;

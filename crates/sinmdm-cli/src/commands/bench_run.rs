@@ -71,6 +71,9 @@ fn sampler_of(m: &Manifest) -> SamplerKind {
         },
         (SamplerName::Ddpm, None | Some(1000)) => SamplerKind::Ddpm,
         (SamplerName::Ddpm, Some(s)) => SamplerKind::RespacedDdpm { steps: s },
+        (SamplerName::Dpm2mSde, s) => SamplerKind::Dpm2mSde {
+            steps: s.unwrap_or(50),
+        },
     }
 }
 

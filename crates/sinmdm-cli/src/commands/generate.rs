@@ -28,6 +28,9 @@ pub fn sampler_of(kind: SamplerArg, steps: Option<usize>) -> Result<SamplerKind>
         (SamplerArg::Ddim, k) => SamplerKind::Ddim {
             steps: k.unwrap_or(50),
         },
+        (SamplerArg::Dpm2mSde, k) => SamplerKind::Dpm2mSde {
+            steps: k.unwrap_or(DEFAULT_DDPM_STEPS),
+        },
     })
 }
 

@@ -11,6 +11,7 @@
 //! * The model runs in inference mode (`model.valid()`: no autodiff, dropout off).
 
 pub mod ddpm;
+pub mod dpm_solver;
 pub mod hooks;
 pub mod respaced;
 
@@ -40,6 +41,12 @@ pub enum SamplerKind {
     },
     /// Ancestral DDPM over a schedule respaced to `steps` evenly spaced timesteps.
     RespacedDdpm {
+        /// Number of steps K (1..=1000).
+        steps: usize,
+    },
+    /// SDE-DPM-Solver++(2M) over a schedule respaced to `steps` evenly spaced timesteps: the
+    /// ancestral step plus a second-order correction from the previous x̂0 (see [`dpm_solver`]).
+    Dpm2mSde {
         /// Number of steps K (1..=1000).
         steps: usize,
     },
@@ -172,6 +179,7 @@ pub fn sample(
 enum Rule {
     Ancestral,
     Ddim,
+    Dpm2mSde,
 }
 
 fn normals(rng: &mut ChaCha8Rng, n: usize) -> Vec<f32> {
@@ -245,12 +253,17 @@ pub fn sample_with(
             respaced::respaced_schedule(schedule, steps)?,
             Rule::Ancestral,
         ),
+        SamplerKind::Dpm2mSde { steps } => (
+            respaced::respaced_schedule(schedule, steps)?,
+            Rule::Dpm2mSde,
+        ),
     };
 
     let len = opts.n * channels * opts.frames;
     let mut rng = ChaCha8Rng::seed_from_u64(opts.seed);
     let mut x = normals(&mut rng, len);
     let total = sched.len();
+    let mut history = dpm_solver::History::default();
     for (done, i) in (0..total).rev().enumerate() {
         let coef = sched.coefficients(i);
         let batch = FeatureBatch::new(opts.n, channels, opts.frames, x)?;
@@ -282,6 +295,14 @@ pub fn sample_with(
                 ddpm::step(&coef, &x0_hat, &mut x, &z);
             }
             Rule::Ddim => respaced::ddim_step(&coef, &x0_hat, &mut x),
+            Rule::Dpm2mSde => {
+                let z = if i > 0 {
+                    normals(&mut rng, len)
+                } else {
+                    Vec::new()
+                };
+                dpm_solver::step(&sched, i, &x0_hat, &mut x, &z, &mut history);
+            }
         }
         if let Some(ilvr) = &opts.hooks.ilvr
             && ilvr.guides(coef.timestep)
@@ -338,6 +359,7 @@ mod tests {
         for kind in [
             SamplerKind::Ddim { steps: 10 },
             SamplerKind::RespacedDdpm { steps: 10 },
+            SamplerKind::Dpm2mSde { steps: 10 },
             SamplerKind::Ddpm,
         ] {
             d.calls.borrow_mut().clear();

@@ -10,7 +10,7 @@
 //! presets = ["tiny", "fast"]
 //! samples = 10               # per clip and preset
 //! length = "2x"              # sample length (2x = twice the GT, the protocol)
-//! sampler = "ddim"           # or "ddpm"
+//! sampler = "ddim"           # or "ddpm", "dpm2m-sde"
 //! sampler_steps = 50
 //! seed = 10                  # sampling noise and intra-diversity offsets
 //! train_seed = 10
@@ -70,6 +70,9 @@ pub enum SamplerName {
     Ddim,
     /// Ancestral DDPM.
     Ddpm,
+    /// SDE-DPM-Solver++(2M), written `"dpm2m-sde"`.
+    #[serde(rename = "dpm2m-sde")]
+    Dpm2mSde,
 }
 
 /// The `[quick]` section.
