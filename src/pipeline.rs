@@ -253,7 +253,7 @@ pub struct GenerateOptions {
     pub count: usize,
     /// Seed of the noise.
     pub seed: u64,
-    /// The reverse process (default: DDIM, 50 steps).
+    /// The reverse process (default: [`SamplerKind::FAST`]).
     pub sampler: SamplerKind,
     /// Application hooks (inpainting, ILVR).
     pub hooks: SampleHooks,
@@ -266,7 +266,7 @@ impl GenerateOptions {
             frames,
             count,
             seed,
-            sampler: SamplerKind::Ddim { steps: 50 },
+            sampler: SamplerKind::FAST,
             hooks: SampleHooks::default(),
         }
     }

@@ -49,13 +49,13 @@ pub struct StreamOptions {
 
 impl Default for StreamOptions {
     /// 120-frame chunks (4 s at 30 fps) with a 32-frame overlap ramped over its last 30,
-    /// DDIM with 50 steps, seed 0.
+    /// [`SamplerKind::FAST`], seed 0.
     fn default() -> Self {
         StreamOptions {
             chunk_frames: 120,
             overlap: 32,
             ramp: 30,
-            sampler: SamplerKind::Ddim { steps: 50 },
+            sampler: SamplerKind::FAST,
             seed: 0,
         }
     }

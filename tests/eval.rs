@@ -382,7 +382,7 @@ fn eval_model_samples_and_scores() {
         j["info"]["sampler"]
             .as_str()
             .unwrap()
-            .contains("RespacedDdpm { steps: 4 }")
+            .contains("Dpm2mSde { steps: 4 }")
     );
     assert!(
         j["info"]["sources"]["model"]

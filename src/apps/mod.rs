@@ -41,12 +41,12 @@ pub struct Sampling {
 }
 
 impl Sampling {
-    /// `count` results with `seed` and the default fast sampler (DDIM, 50 steps).
+    /// `count` results with `seed` and the default fast sampler ([`SamplerKind::FAST`]).
     pub fn new(count: usize, seed: u64) -> Sampling {
         Sampling {
             count,
             seed,
-            sampler: SamplerKind::Ddim { steps: 50 },
+            sampler: SamplerKind::FAST,
         }
     }
 }

@@ -254,13 +254,14 @@ pub struct TrainArgs {
 /// Samplers.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
 pub enum SamplerArg {
-    /// Ancestral DDPM on 100 respaced steps unless --steps (1000 = the full chain).
-    Ddpm,
-    /// DDIM, eta = 0, on respaced steps.
-    Ddim,
-    /// SDE-DPM-Solver++(2M): the ancestral step with a second-order correction, on respaced
-    /// steps (100 unless --steps).
+    /// SDE-DPM-Solver++(2M): the ancestral step with a second-order correction, on 50
+    /// quadratically spaced steps unless --steps (the default: as close to the full chain as ddpm
+    /// on 100).
     Dpm2mSde,
+    /// Ancestral DDPM on 100 respaced steps unless --steps (1000 = the paper's full chain).
+    Ddpm,
+    /// DDIM, eta = 0, on 50 respaced steps unless --steps.
+    Ddim,
 }
 
 /// `sinmdm generate`
@@ -284,9 +285,10 @@ pub struct GenerateArgs {
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
     /// Sampler.
-    #[arg(long, value_enum, default_value = "ddpm")]
+    #[arg(long, value_enum, default_value = "dpm2m-sde")]
     pub sampler: SamplerArg,
-    /// Denoising steps (default: 100 respaced steps for ddpm, 50 for ddim; 1000 = full ancestral).
+    /// Denoising steps (default: 50 for dpm2m-sde and ddim, 100 respaced steps for ddpm; ddpm
+    /// with 1000 = the full ancestral chain).
     #[arg(long)]
     pub steps: Option<usize>,
     /// Sample as the reference does, without projecting the prediction x̂0 at every step onto
@@ -397,10 +399,11 @@ pub struct EvalArgs {
     /// Seed of the sampling noise (model mode) and of the intra-diversity offsets.
     #[arg(long, default_value_t = 10)]
     pub seed: u64,
-    /// Sampler (the paper's protocol is ddpm with all 1000 steps: `--steps 1000`).
-    #[arg(long, value_enum, default_value = "ddpm")]
+    /// Sampler (the paper's protocol is ddpm with all 1000 steps: `--sampler ddpm --steps 1000`).
+    #[arg(long, value_enum, default_value = "dpm2m-sde")]
     pub sampler: SamplerArg,
-    /// Denoising steps (default: 100 respaced steps for ddpm, 50 for ddim; 1000 = full ancestral).
+    /// Denoising steps (default: 50 for dpm2m-sde and ddim, 100 respaced steps for ddpm; ddpm
+    /// with 1000 = the full ancestral chain).
     #[arg(long)]
     pub steps: Option<usize>,
     /// Model mode: sample as the reference does, without projecting the prediction x̂0 at every
@@ -506,9 +509,10 @@ pub struct SampleArgs {
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
     /// Sampler.
-    #[arg(long, value_enum, default_value = "ddpm")]
+    #[arg(long, value_enum, default_value = "dpm2m-sde")]
     pub sampler: SamplerArg,
-    /// Denoising steps (default: 100 respaced steps for ddpm, 50 for ddim; 1000 = full ancestral).
+    /// Denoising steps (default: 50 for dpm2m-sde and ddim, 100 respaced steps for ddpm; ddpm
+    /// with 1000 = the full ancestral chain).
     #[arg(long)]
     pub steps: Option<usize>,
     /// Sample as the reference does, without projecting the prediction x̂0 at every step onto

@@ -125,6 +125,31 @@ pub fn timesteps_evenly(num_timesteps: usize, k: usize) -> Result<Vec<usize>> {
     Ok(steps)
 }
 
+/// `k` timesteps out of `T` packed toward t = 0 by the power `ρ ≥ 1`: `j + round((T − k)·(j/(k−1))^ρ)`,
+/// j = 0..k, sorted ascending. Always strictly increasing, from 0 to T − 1; ρ = 1 is an even
+/// spacing (rounded differently from [`timesteps_evenly`]), ρ = 2 the "quadratic" spacing of the
+/// DDIM paper. Low-noise steps are where fine detail forms, so a short chain spends its steps
+/// there.
+pub fn timesteps_power(num_timesteps: usize, k: usize, rho: f64) -> Result<Vec<usize>> {
+    if k == 0 || k > num_timesteps {
+        return Err(Error::Invalid(format!(
+            "cannot take {k} steps out of {num_timesteps}"
+        )));
+    }
+    if !(rho.is_finite() && rho >= 1.0) {
+        return Err(Error::Invalid(format!(
+            "the spacing power must be a number ≥ 1, got {rho}"
+        )));
+    }
+    if k == 1 {
+        return Ok(vec![num_timesteps - 1]);
+    }
+    let spare = (num_timesteps - k) as f64;
+    Ok((0..k)
+        .map(|j| j + (spare * (j as f64 / (k - 1) as f64).powf(rho)).round() as usize)
+        .collect())
+}
+
 impl Schedule {
     /// The paper's schedule: cosine, T = 1000, built as the reference does (a `SpacedDiffusion`
     /// over all 1000 steps of the raw cosine betas, so β is recomputed as `1 − ᾱ_t/ᾱ_{t−1}`).
@@ -236,6 +261,11 @@ impl Schedule {
     /// The schedule respaced to `k` evenly spaced steps ([`timesteps_evenly`]).
     pub fn respaced_evenly(&self, k: usize) -> Result<Self> {
         self.respaced(&timesteps_evenly(self.len(), k)?)
+    }
+
+    /// The schedule respaced to `k` steps packed toward t = 0 ([`timesteps_power`]).
+    pub fn respaced_power(&self, k: usize, rho: f64) -> Result<Self> {
+        self.respaced(&timesteps_power(self.len(), k, rho)?)
     }
 
     /// Number of steps.
@@ -474,5 +504,31 @@ mod tests {
         assert_eq!(timesteps_evenly(1000, 1000).unwrap().len(), 1000);
         assert!(timesteps_evenly(1000, 1001).is_err());
         assert!(timesteps_evenly(1000, 0).is_err());
+    }
+
+    #[test]
+    fn power_spacing_packs_steps_toward_zero() {
+        // ρ = 2, k = 4: j + round(996·(j/3)²) → 0, 112, 445, 999.
+        assert_eq!(
+            timesteps_power(1000, 4, 2.0).unwrap(),
+            vec![0, 112, 445, 999]
+        );
+        for (k, rho) in [(50, 2.0), (100, 3.0), (1000, 2.0), (7, 1.0)] {
+            let t = timesteps_power(1000, k, rho).unwrap();
+            assert_eq!(t.len(), k);
+            assert_eq!((t[0], t[k - 1]), (0, 999));
+            assert!(t.windows(2).all(|w| w[0] < w[1]), "{k} {rho}");
+        }
+        // Almost half of a 50-step quadratic chain lies below t = 250 (a quarter of the range).
+        let t = timesteps_power(1000, 50, 2.0).unwrap();
+        assert_eq!(t.iter().filter(|&&x| x < 250).count(), 24);
+        assert_eq!(timesteps_power(1000, 1, 2.0).unwrap(), vec![999]);
+        assert!(timesteps_power(1000, 0, 2.0).is_err());
+        assert!(timesteps_power(10, 11, 2.0).is_err());
+        assert!(timesteps_power(1000, 10, 0.5).is_err());
+        assert!(timesteps_power(1000, 10, f64::NAN).is_err());
+        let r = Schedule::paper().respaced_power(50, 2.0).unwrap();
+        assert_eq!(r.len(), 50);
+        assert_eq!(r.timesteps(), &t[..]);
     }
 }

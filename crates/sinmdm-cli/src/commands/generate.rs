@@ -12,11 +12,14 @@ use sinmdm::{GenerateOptions, Generator};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-/// Respaced ancestral steps when `--sampler ddpm` comes without `--steps`: as good as the full
-/// 1000-step chain within the seed noise (`bench/results/sampling_curve.md`) and the best
-/// fidelity per second of the samplers measured (10 s of motion in under a second with the
-/// `fast` preset).
+/// Respaced ancestral steps when `--sampler ddpm` comes without `--steps`
+/// (`bench/results/sampling_curve.md`).
 pub const DEFAULT_DDPM_STEPS: usize = 100;
+
+/// Steps of `--sampler dpm2m-sde` (the default sampler) and `ddim` without `--steps`: the
+/// solver's 50 match respaced DDPM's 100 against the full chain, at half the time (10 s of motion
+/// in under half a second with the `fast` preset).
+pub const DEFAULT_FAST_STEPS: usize = 50;
 
 /// The sampler the flags ask for.
 pub fn sampler_of(kind: SamplerArg, steps: Option<usize>) -> Result<SamplerKind> {
@@ -26,10 +29,10 @@ pub fn sampler_of(kind: SamplerArg, steps: Option<usize>) -> Result<SamplerKind>
             steps: k.unwrap_or(DEFAULT_DDPM_STEPS),
         },
         (SamplerArg::Ddim, k) => SamplerKind::Ddim {
-            steps: k.unwrap_or(50),
+            steps: k.unwrap_or(DEFAULT_FAST_STEPS),
         },
         (SamplerArg::Dpm2mSde, k) => SamplerKind::Dpm2mSde {
-            steps: k.unwrap_or(DEFAULT_DDPM_STEPS),
+            steps: k.unwrap_or(DEFAULT_FAST_STEPS),
         },
     })
 }

@@ -18,8 +18,17 @@
 //!   "2M" correction; the first step, which has no predecessor, is the first-order one.
 //!
 //! The final step (ᾱ_prev = 1) returns x̂0 itself, as every sampler here does.
+//!
+//! Its K timesteps are packed toward t = 0 ([`SPACING_POWER`]): fine detail forms at low noise,
+//! and the nearest-frame distance of a short chain is what suffers first.
 
 use crate::schedule::Schedule;
+
+/// The power ρ of the sampler's timestep spacing ([`crate::schedule::timesteps_power`]): 2, the
+/// DDIM paper's "quadratic" spacing. Measured on the bench's walk and horse models at 50 steps
+/// (`bench/results/sampling_curve.md`): ρ = 1.5, 2 and 3 all beat even spacing on the horse and
+/// are level with it on the walk, within the seed noise of one another.
+pub const SPACING_POWER: f64 = 2.0;
 
 /// The previous step's prediction, kept between steps.
 #[derive(Clone, Debug, Default)]

@@ -44,12 +44,21 @@ pub enum SamplerKind {
         /// Number of steps K (1..=1000).
         steps: usize,
     },
-    /// SDE-DPM-Solver++(2M) over a schedule respaced to `steps` evenly spaced timesteps: the
-    /// ancestral step plus a second-order correction from the previous x̂0 (see [`dpm_solver`]).
+    /// SDE-DPM-Solver++(2M) over a schedule respaced to `steps` timesteps packed toward t = 0
+    /// (quadratic spacing): the ancestral step plus a second-order correction from the previous
+    /// x̂0 (see [`dpm_solver`]).
     Dpm2mSde {
         /// Number of steps K (1..=1000).
         steps: usize,
     },
+}
+
+impl SamplerKind {
+    /// The fast default of the CLI and the library's generators: SDE-DPM-Solver++(2M) on 50
+    /// quadratically spaced steps — one network call per step like the others, and on the bench's
+    /// models as close to the full 1000-step chain as respaced DDPM on twice the steps
+    /// (`bench/results/sampling_curve.md`).
+    pub const FAST: SamplerKind = SamplerKind::Dpm2mSde { steps: 50 };
 }
 
 /// The optional per-step hooks of the applications.
@@ -254,7 +263,7 @@ pub fn sample_with(
             Rule::Ancestral,
         ),
         SamplerKind::Dpm2mSde { steps } => (
-            respaced::respaced_schedule(schedule, steps)?,
+            schedule.respaced_power(steps, dpm_solver::SPACING_POWER)?,
             Rule::Dpm2mSde,
         ),
     };
