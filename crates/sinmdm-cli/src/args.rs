@@ -214,7 +214,7 @@ pub struct TrainArgs {
     pub dropout: Option<f64>,
     /// Dilations of the three ResBlocks' second convolutions, e.g. `2,4,8` (default: the
     /// preset's; `1,1,1` is the paper's network, a 23-frame receptive field; `2,4,8` gives 45
-    /// frames, `3,6,12` (the fast preset) 59, same parameters).
+    /// frames, `2,5,10` (the fast preset) 51, `3,6,12` 59, same parameters).
     #[arg(long, value_name = "D1,D2,D3", value_delimiter = ',')]
     pub dilations: Option<Vec<usize>>,
     /// Random temporal resize of the clip per step (×U(0.75, 1.25), the reference's

@@ -121,17 +121,18 @@ impl TrainConfig {
     /// sees whole motifs at a fraction of the cost of the whole clip), 7,000 steps, lr 4e-4
     /// constant, sampling from an exponential average of the weights (decay 0.999), and four
     /// changes from the reference found by the ablation in `bench/results/fast_preset.md`:
-    /// dropout 0.2 (0.5 under-fits in a CPU budget, 0 and 0.1 compose the seen crops worse on
+    /// dropout 0.3 (0.5 under-fits in a CPU budget, 0 and 0.1 compose the seen crops worse on
     /// large skeletons), no tempo augmentation, Min-SNR-5 loss weighting over t, and ResBlock
-    /// dilations 3, 6, 12 (receptive field 59 frames instead of 23, same parameters: the paper's
-    /// 23 frames are shorter than a gait cycle, and the rhythm was lost beyond the field). On the
-    /// CMU walk, sampled with respaced DDPM 100 and the x̂0 projection (seven seeds): nearest-frame
-    /// distance 0.182, periodicity 0.846, range ratio 1.006 (GenMM 0.191 / 0.733 / 0.980); 7,000
-    /// steps of 1,056 frames fit 10 minutes on a 2-core CPU.
+    /// dilations 2, 5, 10 (receptive field 51 frames instead of 23, same parameters: the paper's
+    /// 23 frames are shorter than a gait cycle, and the rhythm was lost beyond the field; 59
+    /// frames kept the rhythm no better and the poses less close). On the CMU walk, sampled with
+    /// the default sampler (three seeds): nearest-frame distance 0.143, periodicity 0.830, range
+    /// ratio 1.002 (GenMM 0.191 / 0.733 / 0.980); 7,000 steps of 1,056 frames fit 10 minutes on a
+    /// 2-core CPU.
     pub fn fast(channels: usize) -> Self {
         let mut unet = UNetConfig::paper(channels).with_width(128);
-        unet.dropout = 0.2;
-        unet.dilations = [3, 6, 12];
+        unet.dropout = 0.3;
+        unet.dilations = [2, 5, 10];
         Self {
             unet,
             steps: 7_000,
@@ -616,12 +617,12 @@ mod tests {
         assert_eq!((f.unet.model_channels, f.batch, f.steps), (128, 11, 7_000));
         assert_eq!(
             (f.unet.dropout, f.augment, f.min_snr),
-            (0.2, false, Some(5.0))
+            (0.3, false, Some(5.0))
         );
         assert_eq!((f.crop, f.ema), (Some(96), Some(0.999)));
         assert_eq!(
             (f.unet.dilations, f.unet.receptive_field()),
-            ([3, 6, 12], 59)
+            ([2, 5, 10], 51)
         );
     }
 
