@@ -255,7 +255,7 @@ pub struct TrainArgs {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
 pub enum SamplerArg {
     /// SDE-DPM-Solver++(2M): the ancestral step with a second-order correction, on 50
-    /// quadratically spaced steps unless --steps (the default: as close to the full chain as ddpm
+    /// quadratically spaced steps unless --steps (the default: closer to the full chain than ddpm
     /// on 100).
     Dpm2mSde,
     /// Ancestral DDPM on 100 respaced steps unless --steps (1000 = the paper's full chain).

@@ -17,8 +17,7 @@ use std::time::Instant;
 pub const DEFAULT_DDPM_STEPS: usize = 100;
 
 /// Steps of `--sampler dpm2m-sde` (the default sampler) and `ddim` without `--steps`: the
-/// solver's 50 match respaced DDPM's 100 against the full chain, at half the time (10 s of motion
-/// in under half a second with the `fast` preset).
+/// solver's 50 come closer to the full chain than respaced DDPM's 100, at half the time.
 pub const DEFAULT_FAST_STEPS: usize = 50;
 
 /// The sampler the flags ask for.

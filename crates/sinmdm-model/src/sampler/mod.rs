@@ -56,8 +56,8 @@ pub enum SamplerKind {
 impl SamplerKind {
     /// The fast default of the CLI and the library's generators: SDE-DPM-Solver++(2M) on 50
     /// quadratically spaced steps — one network call per step like the others, and on the bench's
-    /// models as close to the full 1000-step chain as respaced DDPM on twice the steps
-    /// (`bench/results/sampling_curve.md`).
+    /// models closer to the full 1000-step chain than respaced DDPM on twice the steps (walk
+    /// nearest-frame distance +5 % against +17 %; `bench/results/sampling_curve.md`).
     pub const FAST: SamplerKind = SamplerKind::Dpm2mSde { steps: 50 };
 }
 
