@@ -612,7 +612,7 @@ mod tests {
         assert!((p.lr_at(20_000) - 6.70e-5).abs() < 5e-8);
         assert!((p.lr_at(60_000) - 3.01e-5).abs() < 5e-8);
         assert_eq!(TrainConfig::tiny(3).lr_at(100), 2e-3);
-        // The CPU preset of the ablation (bench/results/fast_preset.md, fourth session).
+        // The CPU preset of the ablation (bench/results/fast_preset.md, fifth session).
         let f = TrainConfig::fast(174);
         assert_eq!((f.unet.model_channels, f.batch, f.steps), (128, 11, 7_000));
         assert_eq!(

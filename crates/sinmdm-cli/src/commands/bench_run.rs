@@ -67,13 +67,12 @@ fn config_of(preset: PresetName, channels: usize) -> TrainConfig {
 fn sampler_of(m: &Manifest) -> SamplerKind {
     match (m.sampler, m.sampler_steps) {
         (SamplerName::Ddim, s) => SamplerKind::Ddim {
-            steps: s.unwrap_or(50),
+            steps: s.unwrap_or(crate::commands::generate::DEFAULT_DDIM_STEPS),
         },
         (SamplerName::Ddpm, None | Some(1000)) => SamplerKind::Ddpm,
         (SamplerName::Ddpm, Some(s)) => SamplerKind::RespacedDdpm { steps: s },
-        (SamplerName::Dpm2mSde, s) => SamplerKind::Dpm2mSde {
-            steps: s.unwrap_or(50),
-        },
+        (SamplerName::Dpm2mSde, None) => SamplerKind::FAST,
+        (SamplerName::Dpm2mSde, Some(steps)) => SamplerKind::Dpm2mSde { steps },
     }
 }
 

@@ -16,9 +16,9 @@ use std::time::Instant;
 /// (`bench/results/sampling_curve.md`).
 pub const DEFAULT_DDPM_STEPS: usize = 100;
 
-/// Steps of `--sampler dpm2m-sde` (the default sampler) and `ddim` without `--steps`: the
-/// solver's 50 come closer to the full chain than respaced DDPM's 100, at half the time.
-pub const DEFAULT_FAST_STEPS: usize = 50;
+/// Steps of `--sampler ddim` without `--steps`. `--sampler dpm2m-sde` (the default) without
+/// `--steps` is the library's [`SamplerKind::FAST`].
+pub const DEFAULT_DDIM_STEPS: usize = 50;
 
 /// The sampler the flags ask for.
 pub fn sampler_of(kind: SamplerArg, steps: Option<usize>) -> Result<SamplerKind> {
@@ -28,11 +28,10 @@ pub fn sampler_of(kind: SamplerArg, steps: Option<usize>) -> Result<SamplerKind>
             steps: k.unwrap_or(DEFAULT_DDPM_STEPS),
         },
         (SamplerArg::Ddim, k) => SamplerKind::Ddim {
-            steps: k.unwrap_or(DEFAULT_FAST_STEPS),
+            steps: k.unwrap_or(DEFAULT_DDIM_STEPS),
         },
-        (SamplerArg::Dpm2mSde, k) => SamplerKind::Dpm2mSde {
-            steps: k.unwrap_or(DEFAULT_FAST_STEPS),
-        },
+        (SamplerArg::Dpm2mSde, None) => SamplerKind::FAST,
+        (SamplerArg::Dpm2mSde, Some(steps)) => SamplerKind::Dpm2mSde { steps },
     })
 }
 

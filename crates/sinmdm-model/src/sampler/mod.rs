@@ -295,22 +295,18 @@ pub fn sample_with(
             keep.apply(&mut x0_hat);
         }
         match rule {
-            Rule::Ancestral => {
-                let z = if i > 0 {
-                    normals(&mut rng, len)
-                } else {
-                    Vec::new()
-                };
-                ddpm::step(&coef, &x0_hat, &mut x, &z);
-            }
             Rule::Ddim => respaced::ddim_step(&coef, &x0_hat, &mut x),
-            Rule::Dpm2mSde => {
+            Rule::Ancestral | Rule::Dpm2mSde => {
+                // Both stochastic rules draw their noise in the same place of the stream.
                 let z = if i > 0 {
                     normals(&mut rng, len)
                 } else {
                     Vec::new()
                 };
-                dpm_solver::step(&sched, i, &x0_hat, &mut x, &z, &mut history);
+                match rule {
+                    Rule::Ancestral => ddpm::step(&coef, &x0_hat, &mut x, &z),
+                    _ => dpm_solver::step(&sched, i, &x0_hat, &mut x, &z, &mut history),
+                }
             }
         }
         if let Some(ilvr) = &opts.hooks.ilvr
