@@ -219,3 +219,47 @@ fn cli_train_recipe_flags_are_checked() {
     assert!(log.contains("receptive field 45 frames"), "{log}");
     assert!(model.exists());
 }
+
+/// The `(N steps)` of a `wrote … (N steps) in …` line.
+fn steps_written(log: &str) -> usize {
+    log.lines()
+        .find_map(|l| {
+            l.strip_prefix("wrote ")?
+                .split(" (")
+                .nth(1)?
+                .split(' ')
+                .next()
+        })
+        .and_then(|n| n.parse().ok())
+        .unwrap_or_else(|| panic!("no `wrote … (N steps)` line in\n{log}"))
+}
+
+#[test]
+fn cli_train_time_budget_writes_the_model_and_resumes() {
+    let dir = scratch("cli_train_minutes");
+    let model = dir.join("m.model");
+    let args = |extra: &[&str]| {
+        let mut a = train_args(&model, 1_000_000);
+        a.extend(extra.iter().map(|s| s.to_string()));
+        a
+    };
+    for bad in ["0", "-2", "soon"] {
+        let e = sinmdm_fails(args(&[&format!("--minutes={bad}")]));
+        assert!(e.contains("expected a positive number of minutes"), "{e}");
+    }
+    // 1.2 s for the whole command: far from a million steps, but a model.
+    let log = sinmdm_ok(args(&["--minutes", "0.02"]));
+    assert!(
+        log.contains("time budget of 0.02 min reached at step"),
+        "{log}"
+    );
+    let first = steps_written(&log);
+    assert!((1..1_000_000).contains(&first), "{log}");
+    let out = dir.join("a.bvh");
+    generate(&model, &out, &["--seed", "1"]);
+    assert!(read_motion(&out).frame_count() > 0);
+    // The checkpoint it left continues the same run.
+    let log = sinmdm_ok(args(&["--minutes", "0.02", "--resume"]));
+    assert!(log.contains(&format!("at step {first}")), "{log}");
+    assert!(steps_written(&log) > first, "{log}");
+}

@@ -237,6 +237,11 @@ pub struct TrainArgs {
     /// Compute device.
     #[arg(long, value_enum, default_value = "cpu")]
     pub device: DeviceArg,
+    /// Time budget for this command, in minutes: training stops before a step that would end
+    /// past it and writes the model with the steps done so far, plus a checkpoint that
+    /// `--resume` continues to the recipe's steps (default: no budget, all the steps).
+    #[arg(long, value_name = "MINUTES", value_parser = parse_minutes)]
+    pub minutes: Option<f64>,
     /// Continue from the checkpoint next to the output (`OUTPUT.ckpt`).
     #[arg(long)]
     pub resume: bool,
@@ -667,6 +672,14 @@ pub struct HarmonizeArgs {
 }
 
 /// `on`/`off` (also `true`/`false`, `yes`/`no`, `1`/`0`).
+fn parse_minutes(v: &str) -> Result<f64, String> {
+    match v.parse::<f64>() {
+        // Up to a year: beyond that `Duration` arithmetic is not worth guarding.
+        Ok(m) if m.is_finite() && m > 0.0 && m <= 525_600.0 => Ok(m),
+        _ => Err(format!("expected a positive number of minutes, got `{v}`")),
+    }
+}
+
 fn parse_on_off(v: &str) -> Result<bool, String> {
     match v.to_ascii_lowercase().as_str() {
         "on" | "true" | "yes" | "1" => Ok(true),

@@ -274,7 +274,7 @@ pub struct TrainProgress {
     pub lr: f64,
     /// Steps per second since this `run` call started.
     pub steps_per_sec: f64,
-    /// Estimated time to finish at that rate.
+    /// Estimated time to finish at that rate (or to the deadline, if that comes first).
     pub eta: Duration,
     /// Whether a checkpoint was written after this step.
     pub checkpointed: bool,
@@ -287,6 +287,9 @@ pub enum RunOutcome {
     Finished,
     /// The stop flag was raised; the state was checkpointed if a path was given.
     Stopped,
+    /// The deadline of [`Trainer::run_until`] left no time for another step; the state was
+    /// checkpointed if a path was given, and the weights so far are a usable model.
+    OutOfTime,
 }
 
 /// Owns the network on an autodiff device, the optimizer, the step counter and the RNG.
@@ -474,6 +477,22 @@ impl Trainer {
         stop: &AtomicBool,
         progress: &mut dyn FnMut(&TrainProgress),
     ) -> Result<RunOutcome> {
+        self.run_until(data, checkpoint, stop, None, progress)
+    }
+
+    /// [`Trainer::run`] with a time budget: no step is started that would end past `deadline`
+    /// at this run's mean step time (a time budget, not a step count, is what a laptop user
+    /// has, and the same steps take up to 1.4× longer at a busy hour). The learning rate does
+    /// not depend on the step count, so a run cut short is the same run stopped early, and
+    /// [`Trainer::resume`] from its checkpoint continues it to the recipe's steps.
+    pub fn run_until(
+        &mut self,
+        data: &Features,
+        checkpoint: Option<&Path>,
+        stop: &AtomicBool,
+        deadline: Option<Instant>,
+        progress: &mut dyn FnMut(&TrainProgress),
+    ) -> Result<RunOutcome> {
         let start = Instant::now();
         let first = self.step;
         while self.step < self.config.steps {
@@ -482,6 +501,20 @@ impl Trainer {
                     self.save_checkpoint(p)?;
                 }
                 return Ok(RunOutcome::Stopped);
+            }
+            if let Some(d) = deadline {
+                let done = (self.step - first) as u32;
+                let per_step = if done > 0 {
+                    start.elapsed() / done
+                } else {
+                    Duration::ZERO
+                };
+                if Instant::now() + per_step > d {
+                    if let Some(p) = checkpoint {
+                        self.save_checkpoint(p)?;
+                    }
+                    return Ok(RunOutcome::OutOfTime);
+                }
             }
             let lr = self.config.lr_at(self.step);
             let loss = self.step(data)?;
@@ -498,13 +531,17 @@ impl Trainer {
             let elapsed = start.elapsed().as_secs_f64().max(1e-9);
             let rate = (self.step - first) as f64 / elapsed;
             let left = (self.config.steps - self.step) as f64;
+            let mut eta = if rate > 0.0 { left / rate } else { 0.0 };
+            if let Some(d) = deadline {
+                eta = eta.min(d.saturating_duration_since(Instant::now()).as_secs_f64());
+            }
             progress(&TrainProgress {
                 step: self.step,
                 total: self.config.steps,
                 loss,
                 lr,
                 steps_per_sec: rate,
-                eta: Duration::from_secs_f64(if rate > 0.0 { left / rate } else { 0.0 }),
+                eta: Duration::from_secs_f64(eta),
                 checkpointed,
             });
         }

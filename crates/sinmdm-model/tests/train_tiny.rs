@@ -10,7 +10,7 @@
 use std::path::PathBuf;
 use std::sync::Mutex;
 use std::sync::atomic::{AtomicBool, Ordering};
-use std::time::Instant;
+use std::time::{Duration, Instant};
 
 use burn::prelude::*;
 use rand::SeedableRng;
@@ -164,6 +164,48 @@ fn tiny_training_learns_and_samples() {
     let a = sample(&model, &schedule, &opts, &dev, &mut |_, _| {}).unwrap();
     let b = sample(&loaded, &schedule, &opts, &dev, &mut |_, _| {}).unwrap();
     assert_eq!(a, b);
+    std::fs::remove_file(&path).ok();
+}
+
+#[test]
+fn a_deadline_ends_training_early_and_leaves_a_resumable_checkpoint() {
+    let _lock = BACKEND_RNG.lock().unwrap_or_else(|e| e.into_inner());
+    let dev = Device::flex();
+    let data = clip();
+    let mut cfg = TrainConfig::tiny(C);
+    cfg.steps = 1_000_000;
+    let mut trainer = Trainer::new(cfg, ModelSource::default(), &dev).unwrap();
+    let go = AtomicBool::new(false);
+
+    // A deadline already past: not one step.
+    let past = Instant::now().checked_sub(Duration::from_millis(1));
+    let outcome = trainer
+        .run_until(&data, None, &go, past, &mut |_| {})
+        .unwrap();
+    assert_eq!((outcome, trainer.steps_done()), (RunOutcome::OutOfTime, 0));
+
+    // 300 ms: some steps, far fewer than the recipe's, ending near the deadline.
+    let path = tmp_path("deadline.ckpt");
+    let start = Instant::now();
+    let budget = Duration::from_millis(300);
+    let mut etas = Vec::new();
+    let outcome = trainer
+        .run_until(&data, Some(&path), &go, Some(start + budget), &mut |p| {
+            etas.push(p.eta)
+        })
+        .unwrap();
+    let took = start.elapsed();
+    let done = trainer.steps_done();
+    println!("{done} steps in {took:?} for a {budget:?} budget");
+    assert_eq!(outcome, RunOutcome::OutOfTime);
+    assert!((1..1_000_000).contains(&done), "{done}");
+    // A step of the tiny model takes milliseconds; a loaded machine gets a generous margin.
+    assert!(took < budget + Duration::from_secs(2), "{took:?}");
+    // The reported time left counts down to the deadline, not to the millionth step.
+    assert!(etas.iter().all(|e| *e <= budget), "{:?}", etas.first());
+
+    let resumed = Trainer::resume(&path, &dev).unwrap();
+    assert_eq!(resumed.steps_done(), done);
     std::fs::remove_file(&path).ok();
 }
 

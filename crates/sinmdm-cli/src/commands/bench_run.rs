@@ -32,7 +32,7 @@ use sinmdm::{Generator, MotionMeta, PrepareOptions, features_from_model, prepare
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::AtomicBool;
-use std::time::Instant;
+use std::time::{Duration, Instant};
 use tables::Row;
 
 /// What the cache remembers about a training run besides the weights.
@@ -76,9 +76,16 @@ fn sampler_of(m: &Manifest) -> SamplerKind {
     }
 }
 
-/// The cache key of a clip × recipe: everything that changes the trained weights.
-fn cache_key(clip_hash: &str, e: &ClipEntry, config: &TrainConfig, preset: PresetName) -> String {
-    let recipe = serde_json::json!({
+/// The cache key of a clip × recipe: everything that changes the trained weights (a time
+/// budget too: it can end the run early; absent, the key is the one it was before budgets).
+fn cache_key(
+    clip_hash: &str,
+    e: &ClipEntry,
+    config: &TrainConfig,
+    preset: PresetName,
+    train_minutes: Option<f64>,
+) -> String {
+    let mut recipe = serde_json::json!({
         "v": 1,
         "clip": clip_hash,
         "fps": e.fps,
@@ -91,6 +98,9 @@ fn cache_key(clip_hash: &str, e: &ClipEntry, config: &TrainConfig, preset: Prese
         "preset": preset.as_str(),
         "config": serde_json::to_value(config).unwrap_or_default(),
     });
+    if let Some(t) = train_minutes {
+        recipe["train_minutes"] = t.into();
+    }
     source_hash(recipe.to_string().as_bytes())[..16].to_string()
 }
 
@@ -101,6 +111,7 @@ fn train_or_reuse(
     clip_hash: &str,
     model_path: &Path,
     reuse: bool,
+    train_minutes: Option<f64>,
     device: &burn::prelude::Device,
 ) -> Result<(CacheSidecar, bool)> {
     let sidecar_path = model_path.with_extension("json");
@@ -123,13 +134,24 @@ fn train_or_reuse(
         .unwrap_or_else(|_| ProgressStyle::default_bar()),
     );
     let stop = AtomicBool::new(false);
-    let outcome = trainer.run(&data.features, None, &stop, &mut |p| {
+    let deadline = train_minutes.map(|m| started + Duration::from_secs_f64(m * 60.0));
+    let outcome = trainer.run_until(&data.features, None, &stop, deadline, &mut |p| {
         bar.set_position(p.step as u64);
         bar.set_message(format!("loss {:.4}", p.loss));
     })?;
     bar.finish_and_clear();
-    if outcome != RunOutcome::Finished {
-        bail!("training stopped early");
+    match outcome {
+        RunOutcome::Finished => {}
+        RunOutcome::OutOfTime if trainer.steps_done() > 0 => eprintln!(
+            "  train_minutes = {}: stopped at step {} of {steps}",
+            train_minutes.unwrap_or_default(),
+            trainer.steps_done()
+        ),
+        RunOutcome::OutOfTime => bail!(
+            "train_minutes = {}: the time budget ended before the first training step",
+            train_minutes.unwrap_or_default()
+        ),
+        RunOutcome::Stopped => bail!("training stopped early"),
     }
     let train_s = started.elapsed().as_secs_f64();
     trainer.save_model(model_path)?;
@@ -283,10 +305,17 @@ fn run_clip(
         }
         config.seed = m.train_seed;
         config.checkpoint_every = 0;
-        let key = cache_key(&clip_hash, entry, &config, preset);
+        let key = cache_key(&clip_hash, entry, &config, preset, m.train_minutes);
         let model_path = cache_dir.join(format!("{}-{}-{key}.model", entry.name, preset.as_str()));
-        let (facts, cached) =
-            train_or_reuse(&data, config, &clip_hash, &model_path, reuse, device)?;
+        let (facts, cached) = train_or_reuse(
+            &data,
+            config,
+            &clip_hash,
+            &model_path,
+            reuse,
+            m.train_minutes,
+            device,
+        )?;
         let generator = Generator::load(&model_path, device)
             .with_context(|| format!("loading {}", model_path.display()))?;
         let started = Instant::now();

@@ -12,7 +12,7 @@ use sinmdm_motion::contacts;
 use std::path::PathBuf;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
-use std::time::Instant;
+use std::time::{Duration, Instant};
 
 /// The checkpoint written next to a model file.
 pub fn checkpoint_path(output: &std::path::Path) -> PathBuf {
@@ -199,7 +199,10 @@ pub fn run(args: TrainArgs) -> Result<()> {
     // Without a terminal (logs, CI) the bar is hidden: print a line every 10 s instead.
     let plain = bar.is_hidden();
     let mut last_line = Instant::now();
-    let outcome = trainer.run(&data.features, Some(&ckpt), &stop, &mut |p| {
+    let deadline = args
+        .minutes
+        .map(|m| started + Duration::from_secs_f64(m * 60.0));
+    let outcome = trainer.run_until(&data.features, Some(&ckpt), &stop, deadline, &mut |p| {
         bar.set_position(p.step as u64);
         bar.set_message(format!(
             "loss {:.5}  {:.2} steps/s",
@@ -227,6 +230,21 @@ pub fn run(args: TrainArgs) -> Result<()> {
             );
             return Ok(());
         }
+        RunOutcome::OutOfTime if trainer.steps_done() == 0 => {
+            bail!(
+                "--minutes {}: the time budget ended before the first training step",
+                args.minutes.unwrap_or_default()
+            );
+        }
+        RunOutcome::OutOfTime => eprintln!(
+            "time budget of {} min reached at step {} of {}; writing the model as it is \
+             (continue to {} steps with --resume; checkpoint {})",
+            args.minutes.unwrap_or_default(),
+            trainer.steps_done(),
+            cfg.steps,
+            cfg.steps,
+            ckpt.display()
+        ),
         RunOutcome::Finished => {}
     }
     trainer.save_model(&args.output)?;

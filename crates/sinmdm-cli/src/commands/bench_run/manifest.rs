@@ -14,6 +14,7 @@
 //! sampler_steps = 50
 //! seed = 10                  # sampling noise and intra-diversity offsets
 //! train_seed = 10
+//! train_minutes = 10         # optional time budget per training run (steps done are tabled)
 //! [steps]                    # optional step overrides per preset (note them in the table)
 //! fast = 1500
 //! [quick]                    # what --quick runs
@@ -188,6 +189,9 @@ pub struct Manifest {
     /// Training seed.
     #[serde(default = "ten_u64")]
     pub train_seed: u64,
+    /// A time budget per training run, in minutes: training stops before a step that would end
+    /// past it, and the tables show the steps it reached (default: none, every step).
+    pub train_minutes: Option<f64>,
     /// Step overrides per preset name.
     #[serde(default)]
     pub steps: BTreeMap<PresetName, usize>,
@@ -213,6 +217,14 @@ impl Manifest {
         }
         if m.samples == 0 {
             bail!("{}: samples must be at least 1", path.display());
+        }
+        if let Some(t) = m.train_minutes
+            && !(t.is_finite() && t > 0.0)
+        {
+            bail!(
+                "{}: train_minutes must be a positive number of minutes, got {t}",
+                path.display()
+            );
         }
         Ok(m)
     }
@@ -338,5 +350,30 @@ fps = 24
         let bad = TEXT.replace("fps = 24", "fps = 24\nfrobnicate = 1");
         let err = toml::from_str::<Manifest>(&bad).unwrap_err().to_string();
         assert!(err.contains("frobnicate"), "{err}");
+    }
+
+    #[test]
+    fn a_time_budget_must_be_positive() {
+        let dir = std::env::temp_dir().join(format!("sinmdm-manifest-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("m.toml");
+        let with = |line: &str| TEXT.replace("[steps]", &format!("{line}\n[steps]"));
+        std::fs::write(&path, with("train_minutes = 9.5")).unwrap();
+        assert_eq!(Manifest::read(&path).unwrap().train_minutes, Some(9.5));
+        for bad in [
+            "train_minutes = 0",
+            "train_minutes = -1",
+            "train_minutes = nan",
+        ] {
+            std::fs::write(&path, with(bad)).unwrap();
+            let err = format!("{:#}", Manifest::read(&path).unwrap_err());
+            assert!(
+                err.contains("m.toml: train_minutes must be a positive"),
+                "{err}"
+            );
+        }
+        std::fs::write(&path, TEXT).unwrap();
+        assert_eq!(Manifest::read(&path).unwrap().train_minutes, None);
+        std::fs::remove_dir_all(&dir).ok();
     }
 }
