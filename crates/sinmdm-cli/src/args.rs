@@ -29,7 +29,7 @@ pub enum Command {
     Convert(ConvertArgs),
     /// Train a model on one clip.
     #[command(
-        after_help = "Example:\n  sinmdm train data/cmu_12_01_walk.bvh -o walk.model --preset fast"
+        after_help = "Example:\n  sinmdm train data/cmu_12_01_walk.bvh -o walk.model --preset fast --minutes 10"
     )]
     Train(TrainArgs),
     /// Generate new motion from a trained model.
