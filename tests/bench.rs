@@ -1,25 +1,29 @@
 //! `sinmdm bench run --quick` end to end on the shipped clips (bench/manifest_quick.toml): the
 //! tables, CSV, JSON and radar PNG are written and hold numbers; a second run reuses the cache.
 
-use crate::util::{root, scratch, sinmdm_ok};
+use crate::util::{data, root, scratch, sinmdm_ok};
+use std::path::Path;
+
+/// `sinmdm bench run MANIFEST --quick --out OUT --cache CACHE`; returns its log.
+fn bench_quick(manifest: &Path, out: &Path, cache: &Path) -> String {
+    sinmdm_ok([
+        "bench".as_ref(),
+        "run".as_ref(),
+        manifest.as_os_str(),
+        "--quick".as_ref(),
+        "--out".as_ref(),
+        out.as_os_str(),
+        "--cache".as_ref(),
+        cache.as_os_str(),
+    ])
+}
 
 #[test]
 fn quick_bench_writes_tables_and_reuses_the_cache() {
     let dir = scratch("bench_quick");
     let (out, cache) = (dir.join("results"), dir.join("cache"));
     let manifest = root().join("bench/manifest_quick.toml");
-    let run = || {
-        sinmdm_ok([
-            "bench".as_ref(),
-            "run".as_ref(),
-            manifest.as_os_str(),
-            "--quick".as_ref(),
-            "--out".as_ref(),
-            out.as_os_str(),
-            "--cache".as_ref(),
-            cache.as_os_str(),
-        ])
-    };
+    let run = || bench_quick(&manifest, &out, &cache);
     let log = run();
     println!("{log}");
     let md = std::fs::read_to_string(out.join("quick.md")).expect("quick.md written");
@@ -92,4 +96,46 @@ fn quick_bench_writes_tables_and_reuses_the_cache() {
     run();
     let md = std::fs::read_to_string(out.join("quick.md")).unwrap();
     assert_eq!(md.matches("(cached)").count(), 2, "{md}");
+}
+
+#[test]
+fn a_training_time_budget_stops_short_and_is_not_cached() {
+    let dir = scratch("bench_budget");
+    let manifest = dir.join("budget.toml");
+    std::fs::write(
+        &manifest,
+        format!(
+            "name = \"budget\"\npresets = [\"tiny\"]\nsamples = 2\nsampler = \"ddim\"\n\
+             sampler_steps = 5\ntrain_minutes = 0.002\n[quick]\nclips = 1\nsamples = 2\n\
+             steps = 1000000\n[[clip]]\nname = \"loop\"\npath = \"{}\"\n",
+            data("quaternius_human-Walk_Loop.bvh").display()
+        ),
+    )
+    .unwrap();
+    let (out, cache) = (dir.join("results"), dir.join("cache"));
+    let run = || bench_quick(&manifest, &out, &cache);
+    let steps_of = || {
+        let csv = std::fs::read_to_string(out.join("budget.csv")).expect("budget.csv written");
+        let lines: Vec<&str> = csv.lines().collect();
+        let header: Vec<&str> = lines[0].split(',').collect();
+        let col = header
+            .iter()
+            .position(|h| *h == "steps")
+            .expect("a steps column");
+        let row: Vec<&str> = lines[1].split(',').collect();
+        row[col].parse::<usize>().expect("steps is a number")
+    };
+    // 0.12 s of training: some steps, nowhere near a million.
+    let log = run();
+    assert!(
+        log.contains("train_minutes = 0.002: stopped at step"),
+        "{log}"
+    );
+    let steps = steps_of();
+    assert!((1..1_000_000).contains(&steps), "{steps}");
+    // A run cut short is trained again, not reused.
+    let log = run();
+    let md = std::fs::read_to_string(out.join("budget.md")).unwrap();
+    assert_eq!(md.matches("(cached)").count(), 0, "{md}");
+    assert!(log.contains("stopped at step"), "{log}");
 }

@@ -104,7 +104,8 @@ fn cache_key(
     source_hash(recipe.to_string().as_bytes())[..16].to_string()
 }
 
-/// Trains a model or reuses the cached one; returns its path and the training facts.
+/// Trains a model or reuses the cached one; returns its path and the training facts. A model
+/// that a time budget stopped short is not reused: the next run tries the full steps again.
 fn train_or_reuse(
     data: &sinmdm::TrainingData,
     config: TrainConfig,
@@ -119,6 +120,7 @@ fn train_or_reuse(
         && model_path.exists()
         && let Ok(text) = std::fs::read_to_string(&sidecar_path)
         && let Ok(s) = serde_json::from_str::<CacheSidecar>(&text)
+        && s.steps == config.steps
     {
         return Ok((s, true));
     }
