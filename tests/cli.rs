@@ -30,6 +30,13 @@ fn train_args(model: &Path, steps: usize) -> Vec<String> {
     .to_vec()
 }
 
+/// [`train_args`] followed by `extra` flags.
+fn train_args_plus(model: &Path, steps: usize, extra: &[&str]) -> Vec<String> {
+    let mut args = train_args(model, steps);
+    args.extend(extra.iter().map(|s| s.to_string()));
+    args
+}
+
 fn generate(model: &Path, out: &Path, extra: &[&str]) -> String {
     let mut args = vec![
         "generate".to_string(),
@@ -196,11 +203,7 @@ fn cli_generate_lengths_counts_seeds_sidecar_preview() {
 fn cli_train_recipe_flags_are_checked() {
     let dir = scratch("cli_train_flags");
     let model = dir.join("m.model");
-    let run = |extra: &[&str]| {
-        let mut args = train_args(&model, 2);
-        args.extend(extra.iter().map(|s| s.to_string()));
-        sinmdm_fails(args)
-    };
+    let run = |extra: &[&str]| sinmdm_fails(train_args_plus(&model, 2, extra));
     let e = run(&["--dilations", "2,4"]);
     assert!(e.contains("--dilations takes three numbers"), "{e}");
     let e = run(&["--dilations", "2,0,8"]);
@@ -213,9 +216,11 @@ fn cli_train_recipe_flags_are_checked() {
     assert!(e.contains("min_snr"), "{e}");
     assert!(!model.exists(), "a refused recipe wrote a model");
     // A wide receptive field trains and says so.
-    let mut args = train_args(&model, 2);
-    args.extend(["--dilations", "2,4,8", "--augment", "off", "--min-snr", "5"].map(String::from));
-    let log = sinmdm_ok(args);
+    let log = sinmdm_ok(train_args_plus(
+        &model,
+        2,
+        &["--dilations", "2,4,8", "--augment", "off", "--min-snr", "5"],
+    ));
     assert!(log.contains("receptive field 45 frames"), "{log}");
     assert!(model.exists());
 }
@@ -238,11 +243,7 @@ fn steps_written(log: &str) -> usize {
 fn cli_train_time_budget_writes_the_model_and_resumes() {
     let dir = scratch("cli_train_minutes");
     let model = dir.join("m.model");
-    let args = |extra: &[&str]| {
-        let mut a = train_args(&model, 1_000_000);
-        a.extend(extra.iter().map(|s| s.to_string()));
-        a
-    };
+    let args = |extra: &[&str]| train_args_plus(&model, 1_000_000, extra);
     for bad in ["0", "-2", "soon"] {
         let e = sinmdm_fails(args(&[&format!("--minutes={bad}")]));
         assert!(e.contains("expected a positive number of minutes"), "{e}");

@@ -671,15 +671,15 @@ pub struct HarmonizeArgs {
     pub clip_args: ClipArgs,
 }
 
-/// `on`/`off` (also `true`/`false`, `yes`/`no`, `1`/`0`).
+/// A positive, finite number of minutes.
 fn parse_minutes(v: &str) -> Result<f64, String> {
     match v.parse::<f64>() {
-        // Up to a year: beyond that `Duration` arithmetic is not worth guarding.
-        Ok(m) if m.is_finite() && m > 0.0 && m <= 525_600.0 => Ok(m),
+        Ok(m) if m.is_finite() && m > 0.0 => Ok(m),
         _ => Err(format!("expected a positive number of minutes, got `{v}`")),
     }
 }
 
+/// `on`/`off` (also `true`/`false`, `yes`/`no`, `1`/`0`).
 fn parse_on_off(v: &str) -> Result<bool, String> {
     match v.to_ascii_lowercase().as_str() {
         "on" | "true" | "yes" | "1" => Ok(true),

@@ -496,25 +496,26 @@ impl Trainer {
         let start = Instant::now();
         let first = self.step;
         while self.step < self.config.steps {
-            if stop.load(Ordering::Relaxed) {
-                if let Some(p) = checkpoint {
-                    self.save_checkpoint(p)?;
-                }
-                return Ok(RunOutcome::Stopped);
-            }
-            if let Some(d) = deadline {
-                let done = (self.step - first) as u32;
+            // A step is not started past the deadline at this run's mean step time.
+            let out_of_time = deadline.is_some_and(|d| {
+                let done = self.step - first;
                 let per_step = if done > 0 {
-                    start.elapsed() / done
+                    start.elapsed().div_f64(done as f64)
                 } else {
                     Duration::ZERO
                 };
-                if Instant::now() + per_step > d {
-                    if let Some(p) = checkpoint {
-                        self.save_checkpoint(p)?;
-                    }
-                    return Ok(RunOutcome::OutOfTime);
+                Instant::now() + per_step > d
+            });
+            let ended = if stop.load(Ordering::Relaxed) {
+                Some(RunOutcome::Stopped)
+            } else {
+                out_of_time.then_some(RunOutcome::OutOfTime)
+            };
+            if let Some(outcome) = ended {
+                if let Some(p) = checkpoint {
+                    self.save_checkpoint(p)?;
                 }
+                return Ok(outcome);
             }
             let lr = self.config.lr_at(self.step);
             let loss = self.step(data)?;

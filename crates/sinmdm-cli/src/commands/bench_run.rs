@@ -32,7 +32,7 @@ use sinmdm::{Generator, MotionMeta, PrepareOptions, features_from_model, prepare
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::AtomicBool;
-use std::time::{Duration, Instant};
+use std::time::Instant;
 use tables::Row;
 
 /// What the cache remembers about a training run besides the weights.
@@ -136,7 +136,7 @@ fn train_or_reuse(
         .unwrap_or_else(|_| ProgressStyle::default_bar()),
     );
     let stop = AtomicBool::new(false);
-    let deadline = train_minutes.map(|m| started + Duration::from_secs_f64(m * 60.0));
+    let deadline = train_minutes.and_then(|m| crate::commands::train::deadline_after(started, m));
     let outcome = trainer.run_until(&data.features, None, &stop, deadline, &mut |p| {
         bar.set_position(p.step as u64);
         bar.set_message(format!("loss {:.4}", p.loss));

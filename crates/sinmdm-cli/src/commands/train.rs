@@ -21,6 +21,14 @@ pub fn checkpoint_path(output: &std::path::Path) -> PathBuf {
     PathBuf::from(name)
 }
 
+/// The deadline `minutes` after `start`; `None` (no deadline) when it lies beyond what an
+/// `Instant` can hold, so a huge budget means no budget rather than a panic.
+pub fn deadline_after(start: Instant, minutes: f64) -> Option<Instant> {
+    Duration::try_from_secs_f64(minutes * 60.0)
+        .ok()
+        .and_then(|d| start.checked_add(d))
+}
+
 /// Runs `sinmdm train`.
 pub fn run(args: TrainArgs) -> Result<()> {
     let started = Instant::now();
@@ -199,9 +207,7 @@ pub fn run(args: TrainArgs) -> Result<()> {
     // Without a terminal (logs, CI) the bar is hidden: print a line every 10 s instead.
     let plain = bar.is_hidden();
     let mut last_line = Instant::now();
-    let deadline = args
-        .minutes
-        .map(|m| started + Duration::from_secs_f64(m * 60.0));
+    let deadline = args.minutes.and_then(|m| deadline_after(started, m));
     let outcome = trainer.run_until(&data.features, Some(&ckpt), &stop, deadline, &mut |p| {
         bar.set_position(p.step as u64);
         bar.set_message(format!(
@@ -255,4 +261,19 @@ pub fn run(args: TrainArgs) -> Result<()> {
         started.elapsed().as_secs_f64()
     );
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_budget_is_a_deadline_and_a_huge_one_none() {
+        let start = Instant::now();
+        assert_eq!(
+            deadline_after(start, 1.5),
+            Some(start + Duration::from_secs(90))
+        );
+        assert_eq!(deadline_after(start, 1e300), None);
+    }
 }
