@@ -170,7 +170,8 @@ pub enum DeviceArg {
 pub enum Preset {
     /// The paper's recipe (width 256, batch 64, 60k steps): hours on a CPU.
     Paper,
-    /// The CPU recipe: minutes on a laptop.
+    /// The CPU recipe: minutes on a laptop (its receptive field grows with the clip: 51 frames,
+    /// 85 from 189 frames).
     Fast,
     /// Seconds; for tests and smoke runs.
     Tiny,
@@ -214,7 +215,8 @@ pub struct TrainArgs {
     pub dropout: Option<f64>,
     /// Dilations of the three ResBlocks' second convolutions, e.g. `2,4,8` (default: the
     /// preset's; `1,1,1` is the paper's network, a 23-frame receptive field; `2,4,8` gives 45
-    /// frames, `2,5,10` (the fast preset) 51, `3,6,12` 59, same parameters).
+    /// frames, `2,5,10` (the fast preset below 189 frames) 51, `4,10,20` (the fast preset from
+    /// 189 frames, with 128-frame crops, batch 8, dropout 0.5) 85, same parameters).
     #[arg(long, value_name = "D1,D2,D3", value_delimiter = ',')]
     pub dilations: Option<Vec<usize>>,
     /// Random temporal resize of the clip per step (×U(0.75, 1.25), the reference's

@@ -36,6 +36,44 @@ use crate::resize::{augment_width, resize_bicubic};
 use crate::schedule::{DIFFUSION_STEPS, Schedule};
 use crate::unet::UNet;
 
+/// One row of the `fast` preset's field table ([`TrainConfig::fast_for_clip`]).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct FastField {
+    /// The shortest clip (frames at the training rate) the row is for: the field is at most
+    /// 45 % of it.
+    pub min_frames: usize,
+    /// ResBlock dilations (see [`UNetConfig::dilations`]).
+    pub dilations: [usize; 3],
+    /// Crop length in frames, about 1.5× the field (and at least 96).
+    pub crop: usize,
+    /// Crops per batch: about 1,024 frames a step, so every row costs the same per step.
+    pub batch: usize,
+    /// Dropout: a wider field composes the clip's own frames more readily, so it needs more
+    /// (on the dance at field 85: nearest-frame distance 0.476 at 0.3, 0.447 at 0.4, 0.423 at
+    /// 0.5, two training seeds each).
+    pub dropout: f64,
+}
+
+/// The `fast` preset's fields, narrowest first. Both rows were measured on the bench clips
+/// (walk, horse: the first; the dance: the second); clips between them in length get the
+/// first, since no middle row was measured.
+pub const FAST_FIELDS: [FastField; 2] = [
+    FastField {
+        min_frames: 0,
+        dilations: [2, 5, 10],
+        crop: 96,
+        batch: 11,
+        dropout: 0.3,
+    },
+    FastField {
+        min_frames: 189,
+        dilations: [4, 10, 20],
+        crop: 128,
+        batch: 8,
+        dropout: 0.5,
+    },
+];
+
 /// Range of the per-step augmentation factor r.
 pub const AUGMENT_RANGE: std::ops::Range<f64> = 0.75..1.25;
 
@@ -121,14 +159,16 @@ impl TrainConfig {
     /// sees whole motifs at a fraction of the cost of the whole clip), 7,000 steps, lr 4e-4
     /// constant, sampling from an exponential average of the weights (decay 0.999), and four
     /// changes from the reference found by the ablation in `bench/results/fast_preset.md`:
-    /// dropout 0.3 (0.5 under-fits in a CPU budget, 0 and 0.1 compose the seen crops worse on
-    /// large skeletons), no tempo augmentation, Min-SNR-5 loss weighting over t, and ResBlock
+    /// dropout 0.3 (0.5 under-fits at this field in a CPU budget, 0 and 0.1 compose the seen
+    /// crops worse on large skeletons), no tempo augmentation, Min-SNR-5 loss weighting over t,
+    /// and ResBlock
     /// dilations 2, 5, 10 (receptive field 51 frames instead of 23, same parameters: the paper's
     /// 23 frames are shorter than a gait cycle, and the rhythm was lost beyond the field; 59
     /// frames kept the rhythm no better and the poses less close). On the CMU walk, sampled with
     /// the default sampler (three seeds): nearest-frame distance 0.143, periodicity 0.830, range
     /// ratio 1.002 (GenMM 0.191 / 0.733 / 0.980); 7,000 steps of 1,056 frames fit 10 minutes on a
-    /// 2-core CPU.
+    /// 2-core CPU. This is the recipe for clips shorter than 189 frames: the CLI and the bench
+    /// use [`TrainConfig::fast_for_clip`], which widens the field for longer ones.
     pub fn fast(channels: usize) -> Self {
         let mut unet = UNetConfig::paper(channels).with_width(128);
         unet.dropout = 0.3;
@@ -147,6 +187,36 @@ impl TrainConfig {
             ema: Some(0.999),
             min_snr: Some(5.0),
         }
+    }
+
+    /// The `fast` recipe fitted to a clip of `frames` frames (at the training rate): the
+    /// widest receptive field of [`FAST_FIELDS`] that spans at most 45 % of the clip, with
+    /// that row's crop, batch and dropout. Clips shorter than 189 frames get [`TrainConfig::fast`]
+    /// unchanged (field 51); longer ones field 85 on 128-frame crops, batch 8, dropout 0.5.
+    /// Why: a field well short of the clip loses its long-range order — on the 194-frame dance,
+    /// whose rhythm spans its whole length, field 51 gave periodicity 0.79 and range ratio 0.93
+    /// where field 85 gives 0.86 and 1.00 with a closer nearest-frame distance (0.42 against
+    /// 0.44, two training seeds), and on the 266-frame AV walk periodicity 0.53 → 0.68 — while
+    /// on the 131-frame walk field 59 already composed poses less closely than 51
+    /// (`bench/results/fast_preset.md`, seventh session).
+    ///
+    /// ```
+    /// use sinmdm_model::train::TrainConfig;
+    /// assert_eq!(TrainConfig::fast_for_clip(12, 131), TrainConfig::fast(12));
+    /// assert_eq!(TrainConfig::fast_for_clip(12, 194).unet.receptive_field(), 85);
+    /// ```
+    pub fn fast_for_clip(channels: usize, frames: usize) -> Self {
+        let mut cfg = Self::fast(channels);
+        let row = FAST_FIELDS
+            .iter()
+            .rev()
+            .find(|r| frames >= r.min_frames)
+            .unwrap_or(&FAST_FIELDS[0]);
+        cfg.unet.dilations = row.dilations;
+        cfg.unet.dropout = row.dropout;
+        cfg.crop = Some(row.crop);
+        cfg.batch = row.batch;
+        cfg
     }
 
     /// Checks the recipe.
@@ -662,6 +732,38 @@ mod tests {
             (f.unet.dilations, f.unet.receptive_field()),
             ([2, 5, 10], 51)
         );
+    }
+
+    #[test]
+    fn the_fast_field_grows_with_the_clip() {
+        for f in [8, 96, 131, 140, 188] {
+            assert_eq!(
+                TrainConfig::fast_for_clip(174, f),
+                TrainConfig::fast(174),
+                "{f}"
+            );
+        }
+        for f in [189, 194, 455, 100_000] {
+            let c = TrainConfig::fast_for_clip(174, f);
+            c.validate().unwrap();
+            assert_eq!(c.unet.receptive_field(), 85, "{f}");
+            assert_eq!((c.crop, c.batch, c.unet.dropout), (Some(128), 8, 0.5));
+            // Everything else is the preset's.
+            let mut same = c.clone();
+            same.unet = TrainConfig::fast(174).unet;
+            (same.crop, same.batch) = (Some(96), 11);
+            assert_eq!(same, TrainConfig::fast(174));
+        }
+        for row in FAST_FIELDS {
+            let mut u = TrainConfig::fast(174).unet;
+            u.dilations = row.dilations;
+            // The rule the table states: the field is at most 45 % of the shortest clip of its
+            // row (the first row is the floor), a crop 1.5× the field or 96, ~1,024 frames a step.
+            let field = u.receptive_field();
+            assert!(row.min_frames == 0 || field as f64 <= 0.45 * row.min_frames as f64);
+            assert!(row.crop >= 96 && row.crop as f64 >= 1.45 * field as f64);
+            assert!((1000..=1060).contains(&(row.crop * row.batch)), "{row:?}");
+        }
     }
 
     #[test]

@@ -56,10 +56,10 @@ fn clip_args_of(e: &ClipEntry) -> ClipArgs {
     }
 }
 
-fn config_of(preset: PresetName, channels: usize) -> TrainConfig {
+fn config_of(preset: PresetName, channels: usize, frames: usize) -> TrainConfig {
     match preset {
         PresetName::Tiny => TrainConfig::tiny(channels),
-        PresetName::Fast => TrainConfig::fast(channels),
+        PresetName::Fast => TrainConfig::fast_for_clip(channels, frames),
         PresetName::Paper => TrainConfig::paper(channels),
     }
 }
@@ -301,7 +301,7 @@ fn run_clip(
     );
     for &preset in &m.presets {
         peak_memory::reset_peak();
-        let mut config = config_of(preset, data.features.channels());
+        let mut config = config_of(preset, data.features.channels(), data.features.frames());
         if let Some(&s) = m.steps.get(&preset) {
             config.steps = s;
         }

@@ -119,7 +119,7 @@ pub fn run(args: TrainArgs) -> Result<()> {
         let c = data.features.channels();
         let mut config = match args.preset {
             Preset::Paper => TrainConfig::paper(c),
-            Preset::Fast => TrainConfig::fast(c),
+            Preset::Fast => TrainConfig::fast_for_clip(c, data.features.frames()),
             Preset::Tiny => TrainConfig::tiny(c),
         };
         if let Some(w) = args.width {

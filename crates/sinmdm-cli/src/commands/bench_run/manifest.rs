@@ -45,7 +45,7 @@ use std::path::{Path, PathBuf};
 pub enum PresetName {
     /// `TrainConfig::tiny`.
     Tiny,
-    /// `TrainConfig::fast`.
+    /// `TrainConfig::fast_for_clip` (the clip's length picks the field).
     Fast,
     /// `TrainConfig::paper`.
     Paper,
