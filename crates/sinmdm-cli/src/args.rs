@@ -216,7 +216,9 @@ pub struct TrainArgs {
     /// Dilations of the three ResBlocks' second convolutions, e.g. `2,4,8` (default: the
     /// preset's; `1,1,1` is the paper's network, a 23-frame receptive field; `2,4,8` gives 45
     /// frames, `2,5,10` (the fast preset below 189 frames) 51, `4,10,20` (the fast preset from
-    /// 189 frames, with 128-frame crops, batch 8, dropout 0.5) 85, same parameters).
+    /// 189 frames, with 128-frame crops, batch 8, dropout 0.5) 85, same parameters). Only the
+    /// dilations change: the old recipe on a long clip also needs `--crop 96 --batch 11
+    /// --dropout 0.3`.
     #[arg(long, value_name = "D1,D2,D3", value_delimiter = ',')]
     pub dilations: Option<Vec<usize>>,
     /// Random temporal resize of the clip per step (×U(0.75, 1.25), the reference's

@@ -40,13 +40,14 @@ use crate::unet::UNet;
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct FastField {
     /// The shortest clip (frames at the training rate) the row is for: the field is at most
-    /// 45 % of it.
+    /// 45 % of it (the first row, 0, takes every shorter clip whatever its length).
     pub min_frames: usize,
     /// ResBlock dilations (see [`UNetConfig::dilations`]).
     pub dilations: [usize; 3],
     /// Crop length in frames, about 1.5× the field (and at least 96).
     pub crop: usize,
-    /// Crops per batch: about 1,024 frames a step, so every row costs the same per step.
+    /// Crops per batch: about the same frames a step in every row (1,024–1,056), so about the
+    /// same cost (the dance's 7,000 steps took 462 s at field 85, 408 s at field 51).
     pub batch: usize,
     /// Dropout: a wider field composes the clip's own frames more readily, so it needs more
     /// (on the dance at field 85: nearest-frame distance 0.476 at 0.3, 0.447 at 0.4, 0.423 at
@@ -161,13 +162,12 @@ impl TrainConfig {
     /// changes from the reference found by the ablation in `bench/results/fast_preset.md`:
     /// dropout 0.3 (0.5 under-fits at this field in a CPU budget, 0 and 0.1 compose the seen
     /// crops worse on large skeletons), no tempo augmentation, Min-SNR-5 loss weighting over t,
-    /// and ResBlock
-    /// dilations 2, 5, 10 (receptive field 51 frames instead of 23, same parameters: the paper's
-    /// 23 frames are shorter than a gait cycle, and the rhythm was lost beyond the field; 59
-    /// frames kept the rhythm no better and the poses less close). On the CMU walk, sampled with
-    /// the default sampler (three seeds): nearest-frame distance 0.143, periodicity 0.830, range
-    /// ratio 1.002 (GenMM 0.191 / 0.733 / 0.980); 7,000 steps of 1,056 frames fit 10 minutes on a
-    /// 2-core CPU. This is the recipe for clips shorter than 189 frames: the CLI and the bench
+    /// and ResBlock dilations 2, 5, 10 (receptive field 51 frames instead of 23, same
+    /// parameters: the paper's 23 frames are shorter than a gait cycle, and the rhythm was lost
+    /// beyond the field; 59 frames kept the rhythm no better and the poses less close). On the
+    /// CMU walk, sampled with the default sampler (three seeds): nearest-frame distance 0.143,
+    /// periodicity 0.830, range ratio 1.002 (GenMM 0.191 / 0.733 / 0.980); 7,000 steps of 1,056
+    /// frames fit 10 minutes on a 2-core CPU. This is the recipe for clips shorter than 189 frames: the CLI and the bench
     /// use [`TrainConfig::fast_for_clip`], which widens the field for longer ones.
     pub fn fast(channels: usize) -> Self {
         let mut unet = UNetConfig::paper(channels).with_width(128);
@@ -194,9 +194,9 @@ impl TrainConfig {
     /// that row's crop, batch and dropout. Clips shorter than 189 frames get [`TrainConfig::fast`]
     /// unchanged (field 51); longer ones field 85 on 128-frame crops, batch 8, dropout 0.5.
     /// Why: a field well short of the clip loses its long-range order — on the 194-frame dance,
-    /// whose rhythm spans its whole length, field 51 gave periodicity 0.79 and range ratio 0.93
-    /// where field 85 gives 0.86 and 1.00 with a closer nearest-frame distance (0.42 against
-    /// 0.44, two training seeds), and on the 266-frame AV walk periodicity 0.53 → 0.68 — while
+    /// whose rhythm spans its whole length, field 51 gave periodicity 0.785 and range ratio
+    /// 0.935 (two training seeds) where field 85 gives 0.862 and 1.001 with a closer
+    /// nearest-frame distance (0.420 against 0.437, three training seeds), and on the 266-frame AV walk periodicity 0.53 → 0.68 — while
     /// on the 131-frame walk field 59 already composed poses less closely than 51
     /// (`bench/results/fast_preset.md`, seventh session).
     ///
@@ -748,19 +748,33 @@ mod tests {
             c.validate().unwrap();
             assert_eq!(c.unet.receptive_field(), 85, "{f}");
             assert_eq!((c.crop, c.batch, c.unet.dropout), (Some(128), 8, 0.5));
-            // Everything else is the preset's.
-            let mut same = c.clone();
-            same.unet = TrainConfig::fast(174).unet;
+            // Everything else is the preset's (width, heads, steps, lr, ...).
+            let mut same = c;
+            (same.unet.dilations, same.unet.dropout) = ([2, 5, 10], 0.3);
             (same.crop, same.batch) = (Some(96), 11);
             assert_eq!(same, TrainConfig::fast(174));
         }
-        for row in FAST_FIELDS {
+        // `fast_for_clip` takes the last row a clip reaches: rows must rise in length and field.
+        let widening = |w: &[FastField]| {
+            let sum = |r: &FastField| r.dilations.iter().sum::<usize>();
+            w[0].min_frames < w[1].min_frames && sum(&w[0]) < sum(&w[1])
+        };
+        assert!(FAST_FIELDS.windows(2).all(widening));
+        for (i, row) in FAST_FIELDS.into_iter().enumerate() {
             let mut u = TrainConfig::fast(174).unet;
             u.dilations = row.dilations;
             // The rule the table states: the field is at most 45 % of the shortest clip of its
             // row (the first row is the floor), a crop 1.5× the field or 96, ~1,024 frames a step.
             let field = u.receptive_field();
             assert!(row.min_frames == 0 || field as f64 <= 0.45 * row.min_frames as f64);
+            // ... and a row starts at the shortest clip that rule allows ("the widest field").
+            if i > 0 {
+                assert_eq!(
+                    row.min_frames,
+                    (field as f64 / 0.45).ceil() as usize,
+                    "{row:?}"
+                );
+            }
             assert!(row.crop >= 96 && row.crop as f64 >= 1.45 * field as f64);
             assert!((1000..=1060).contains(&(row.crop * row.batch)), "{row:?}");
         }
