@@ -160,45 +160,46 @@ impl TrainConfig {
     /// sees whole motifs at a fraction of the cost of the whole clip), 7,000 steps, lr 4e-4
     /// constant, sampling from an exponential average of the weights (decay 0.999), and four
     /// changes from the reference found by the ablation in `bench/results/fast_preset.md`:
-    /// dropout 0.3 (0.5 under-fits at this field in a CPU budget, 0 and 0.1 compose the seen
-    /// crops worse on large skeletons), no tempo augmentation, Min-SNR-5 loss weighting over t,
-    /// and ResBlock dilations 2, 5, 10 (receptive field 51 frames instead of 23, same
+    /// dropout 0.3 (0.5, the paper's, under-fitted an earlier CPU recipe; 0 and 0.1 compose the
+    /// seen crops worse on large skeletons), no tempo augmentation, Min-SNR-5 loss weighting
+    /// over t, and ResBlock dilations 2, 5, 10 (receptive field 51 frames instead of 23, same
     /// parameters: the paper's 23 frames are shorter than a gait cycle, and the rhythm was lost
     /// beyond the field; 59 frames kept the rhythm no better and the poses less close). On the
     /// CMU walk, sampled with the default sampler (three seeds): nearest-frame distance 0.143,
     /// periodicity 0.830, range ratio 1.002 (GenMM 0.191 / 0.733 / 0.980); 7,000 steps of 1,056
-    /// frames fit 10 minutes on a 2-core CPU. This is the recipe for clips shorter than 189 frames: the CLI and the bench
-    /// use [`TrainConfig::fast_for_clip`], which widens the field for longer ones.
+    /// frames fit 10 minutes on a 2-core CPU. This is the first row of [`FAST_FIELDS`], the
+    /// recipe for clips shorter than 189 frames: the CLI and the bench use
+    /// [`TrainConfig::fast_for_clip`], which widens the field for longer ones.
     pub fn fast(channels: usize) -> Self {
-        let mut unet = UNetConfig::paper(channels).with_width(128);
-        unet.dropout = 0.3;
-        unet.dilations = [2, 5, 10];
-        Self {
-            unet,
+        let mut cfg = Self {
+            unet: UNetConfig::paper(channels).with_width(128),
             steps: 7_000,
-            batch: 11,
+            batch: 1, // set by the field's row below, with the crop, dilations and dropout
             lr: 4e-4,
             lr_gamma: None,
             augment: false,
             seed: 10,
             checkpoint_every: 500,
             smooth_weight: 0.0,
-            crop: Some(96),
+            crop: None,
             ema: Some(0.999),
             min_snr: Some(5.0),
-        }
+        };
+        cfg.set_field(&FAST_FIELDS[0]);
+        cfg
     }
 
     /// The `fast` recipe fitted to a clip of `frames` frames (at the training rate): the
     /// widest receptive field of [`FAST_FIELDS`] that spans at most 45 % of the clip, with
-    /// that row's crop, batch and dropout. Clips shorter than 189 frames get [`TrainConfig::fast`]
-    /// unchanged (field 51); longer ones field 85 on 128-frame crops, batch 8, dropout 0.5.
-    /// Why: a field well short of the clip loses its long-range order — on the 194-frame dance,
-    /// whose rhythm spans its whole length, field 51 gave periodicity 0.785 and range ratio
-    /// 0.935 (two training seeds) where field 85 gives 0.862 and 1.001 with a closer
-    /// nearest-frame distance (0.420 against 0.437, three training seeds), and on the 266-frame AV walk periodicity 0.53 → 0.68 — while
-    /// on the 131-frame walk field 59 already composed poses less closely than 51
-    /// (`bench/results/fast_preset.md`, seventh session).
+    /// that row's crop, batch and dropout. Clips shorter than 189 frames get
+    /// [`TrainConfig::fast`] unchanged (field 51); longer ones field 85 on 128-frame crops,
+    /// batch 8, dropout 0.5. Why: a field well short of the clip loses its long-range order —
+    /// on the 194-frame dance, whose rhythm spans its whole length, field 51 gave periodicity
+    /// 0.785 and range ratio 0.935 (two training seeds) where field 85 gives 0.862 and 1.001
+    /// with a closer nearest-frame distance (0.420 against 0.437, three training seeds), and on
+    /// the 266-frame AV walk periodicity 0.53 → 0.68 — while on the 131-frame walk field 59
+    /// already composed poses less closely than 51 (`bench/results/fast_preset.md`, seventh
+    /// session).
     ///
     /// ```
     /// use sinmdm_model::train::TrainConfig;
@@ -207,16 +208,18 @@ impl TrainConfig {
     /// ```
     pub fn fast_for_clip(channels: usize, frames: usize) -> Self {
         let mut cfg = Self::fast(channels);
-        let row = FAST_FIELDS
-            .iter()
-            .rev()
-            .find(|r| frames >= r.min_frames)
-            .unwrap_or(&FAST_FIELDS[0]);
-        cfg.unet.dilations = row.dilations;
-        cfg.unet.dropout = row.dropout;
-        cfg.crop = Some(row.crop);
-        cfg.batch = row.batch;
+        // The first row starts at 0 frames, so some row always matches.
+        let row = FAST_FIELDS.iter().rfind(|r| frames >= r.min_frames);
+        cfg.set_field(row.unwrap_or(&FAST_FIELDS[0]));
         cfg
+    }
+
+    /// Takes the dilations, dropout, crop and batch of one row of the field table.
+    fn set_field(&mut self, row: &FastField) {
+        self.unet.dilations = row.dilations;
+        self.unet.dropout = row.dropout;
+        self.crop = Some(row.crop);
+        self.batch = row.batch;
     }
 
     /// Checks the recipe.
