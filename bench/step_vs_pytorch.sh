@@ -60,14 +60,16 @@ PY
   echo
   echo "## Roofline: how fast could a step be?"
   echo
-  echo "A training step is matrix products: \`train GFLOP\` counts them (UNetConfig::train_step_flops, 2 FLOPs per"
-  echo "multiply-add; elementwise work not counted). \`GEMM\` is one large f32 product of the step's dominant shape"
-  echo "([B·F, 3·W] × [3·W, W], a k=3 convolution as a GEMM) in each library, same threads, same run"
-  echo "(bench/torch_gemm.py for PyTorch). \`floor\` = train GFLOP at the faster of the two GEMM rates: no"
-  echo "implementation on these cores beats it without doing fewer FLOPs. \`best possible ratio\` = floor / PyTorch step."
+  echo "A training step is matrix products: \`train GFLOP\` counts them as PyTorch runs them (UNetConfig::train_step_flops,"
+  echo "2 FLOPs per multiply-add; elementwise work not counted); \`multiplied\` is what sinmdm's CPU path multiplies,"
+  echo "its kernel-3 convolutions in Winograd F(4, 3) from 512 rows (half their products; train_step_flops_winograd)."
+  echo "\`GEMM\` is one large f32 product of the step's dominant shape ([B·F, 3·W] × [3·W, W], a k=3 convolution as"
+  echo "a GEMM) in each library, same threads, same run (bench/torch_gemm.py for PyTorch). \`floor\` = multiplied GFLOP"
+  echo "at the faster of the two GEMM rates: no implementation of these algorithms on these cores beats it."
+  echo "\`best possible ratio\` = floor / PyTorch step."
   echo
-  echo "| config | train GFLOP | PyTorch GEMM GFLOP/s | sinmdm GEMM GFLOP/s | PyTorch train GFLOP/s | sinmdm train GFLOP/s | floor ms | best possible ratio |"
-  echo "|---|---|---|---|---|---|---|---|"
+  echo "| config | train GFLOP | multiplied GFLOP | PyTorch GEMM GFLOP/s | sinmdm GEMM GFLOP/s | PyTorch train GFLOP/s | sinmdm train GFLOP/s | floor ms | best possible ratio |"
+  echo "|---|---|---|---|---|---|---|---|---|"
   for cfg in "${CONFIGS[@]}"; do
     read -r name b f c w <<<"$cfg"
     "$PYTHON" - "$tmp/$name.torch.json" "$tmp/$name.ours.json" "$tmp/$name.torch_gemm.json" "$name" <<'PY'
@@ -75,9 +77,10 @@ import json, sys
 t, o, g = (json.load(open(p)) for p in sys.argv[1:4])
 name = sys.argv[4]
 gf = o["train_step_gflop"]
+mult = o["train_step_gflop_multiplied"]
 peak = max(g["gemm_gflops_per_s"], o["gemm_gflops_per_s"])
-floor = gf / peak * 1e3
-print(f"| {name} | {gf:.1f} | {g['gemm_gflops_per_s']:.1f} | {o['gemm_gflops_per_s']:.1f} | "
+floor = mult / peak * 1e3
+print(f"| {name} | {gf:.1f} | {mult:.1f} | {g['gemm_gflops_per_s']:.1f} | {o['gemm_gflops_per_s']:.1f} | "
       f"{gf / t['train_step_ms'] * 1e3:.1f} | {o['train_gflops_per_s']:.1f} | {floor:.0f} | {floor / t['train_step_ms']:.2f} |")
 PY
   done

@@ -5,6 +5,7 @@ mod benchmarks;
 
 criterion::criterion_main!(
     benchmarks::unet_step::group,
+    benchmarks::conv_k3::group,
     benchmarks::metrics::group,
     benchmarks::stream::group
 );

@@ -167,6 +167,14 @@ impl UNetConfig {
         3 * c * w + resblock(w) + resblock(w) + resblock(2 * w) + 3 * qna + 3 * w * c
     }
 
+    /// The part of [`Self::forward_macs_per_frame`] in kernel-3 convolutions: the products that
+    /// Winograd F(4, 3) does with half the multiplies (`kernels::conv_k3::Algorithm`).
+    pub fn k3_conv_macs_per_frame(&self) -> usize {
+        let (c, w) = (self.in_channels, self.model_channels);
+        let resblock = |cin: usize| 3 * cin * w + 3 * w * w;
+        3 * c * w + resblock(w) + resblock(w) + resblock(2 * w) + 3 * w * c
+    }
+
     /// Multiply-adds of one forward pass per batch item that do not depend on the frame count:
     /// the timestep embedding MLP and the three ResBlocks' scale-shift projections.
     pub fn forward_macs_per_item(&self) -> usize {
@@ -189,6 +197,17 @@ impl UNetConfig {
             2.0 * (batch * frames * 3 * self.in_channels * self.model_channels) as f64;
         3.0 * self.forward_flops(batch, frames) - first_conv_dx
     }
+
+    /// [`Self::train_step_flops`] as the Flex path multiplies them when its kernel-3
+    /// convolutions run Winograd F(4, 3) (from 512 rows, `Algorithm::for_rows`): those
+    /// products at half their count, all else unchanged. Ignores the tiles a length that is not
+    /// a multiple of 4·dilation leaves partly empty.
+    pub fn train_step_flops_winograd(&self, batch: usize, frames: usize) -> f64 {
+        let rows = (batch * frames) as f64;
+        let first_conv_dx = 2.0 * rows * (3 * self.in_channels * self.model_channels) as f64;
+        let k3 = 3.0 * 2.0 * rows * self.k3_conv_macs_per_frame() as f64 - first_conv_dx;
+        self.train_step_flops(batch, frames) - 0.5 * k3
+    }
 }
 
 #[cfg(test)]
@@ -201,6 +220,8 @@ mod tests {
         // Per frame: input conv 133,632; ResBlocks 393,216 + 393,216 + 720,896; QnA 3 × 198,144;
         // output conv 133,632 (MODEL.md §2.2 shapes).
         assert_eq!(p.forward_macs_per_frame(), 2_369_024);
+        // Input conv 133,632, ResBlocks 393,216 + 393,216 + 589,824, output conv 133,632.
+        assert_eq!(p.k3_conv_macs_per_frame(), 1_643_520);
         assert_eq!(p.receptive_field(), 23);
         let wide = UNetConfig {
             dilations: [2, 4, 8],
@@ -219,6 +240,9 @@ mod tests {
         assert!((fwd / 1e9 - 39.1832).abs() < 1e-3, "{fwd}");
         let train = p.train_step_flops(64, 128);
         assert!((train / 1e9 - 115.3601).abs() < 1e-3, "{train}");
+        // 115.36 − ½ · (3 · 2 · 8192 · 1,643,520 − 2 · 8192 · 133,632) FLOPs.
+        let winograd = p.train_step_flops_winograd(64, 128);
+        assert!((winograd / 1e9 - 76.0637).abs() < 1e-3, "{winograd}");
     }
 
     #[test]

@@ -2,12 +2,13 @@
 //! trainer's real step) and one sampling step (one denoising forward at batch 1), printed with the
 //! JSON keys of `shared/bench/pytorch_step.py` so the two can be run side by side.
 
-use crate::args::{BenchArgs, BenchStepArgs, BenchWhat};
+use crate::args::{BenchArgs, BenchStepArgs, BenchWhat, DeviceArg};
 use crate::commands::bench_run::peak_memory;
 use crate::commands::device_of;
 use anyhow::{Result, bail};
 use sinmdm::model::config::UNetConfig;
 use sinmdm::model::features::{FeatureBatch, Features};
+use sinmdm::model::kernels::conv_k3::Algorithm;
 use sinmdm::model::model_file::ModelSource;
 use sinmdm::model::sampler::{Denoiser, NetworkDenoiser};
 use sinmdm::model::train::{TrainConfig, Trainer};
@@ -87,6 +88,11 @@ fn step(a: BenchStepArgs) -> Result<()> {
     let gflops = |flops: f64, ms: f64| flops / ms / 1e6;
     let gemm_rate = gflops(2.0 * (m * k * n) as f64, gemm_ms);
     let train_flops = unet.train_step_flops(a.batch, a.frames);
+    // What the CPU path multiplies: its kernel-3 convolutions run Winograd at this size.
+    let multiplied = match (a.device, Algorithm::for_rows(a.batch * a.frames)) {
+        (DeviceArg::Cpu, Algorithm::Winograd) => unet.train_step_flops_winograd(a.batch, a.frames),
+        _ => train_flops,
+    };
     let sample_flops = unet.forward_flops(1, a.frames);
     let threads = std::thread::available_parallelism()
         .map(|n| n.get())
@@ -108,7 +114,8 @@ fn step(a: BenchStepArgs) -> Result<()> {
         "sample_gflops_per_s": gflops(sample_flops, sample_ms),
         "gemm_shape": [m, k, n],
         "gemm_gflops_per_s": gemm_rate,
-        "train_floor_ms_at_gemm_rate": train_flops / gemm_rate / 1e6,
+        "train_step_gflop_multiplied": multiplied / 1e9,
+        "train_floor_ms_at_gemm_rate": multiplied / gemm_rate / 1e6,
     });
     if a.json {
         println!("{res}");

@@ -1,9 +1,11 @@
 //! Temporal convolution, kernel 3, stride 1, dilation `d`, `d` zero frames of padding on each
 //! side, on channels-last tensors: `x [B, F, Cin]` → `y [B, F, Cout]`, with the weight in
 //! PyTorch/Burn layout `[Cout, Cin, 3]` (tap k reads frame t + (k − 1)·d) and bias `[Cout]`:
-//! `y[b,t,o] = bias[o] + Σ_{k,i} w[o,i,k] · x[b,t+(k−1)·d,i]`.
+//! `y[t,o] = bias[o] + Σ_{k,i} w[o,i,k] · x[t+(k−1)·d,i]`.
 //!
-//! Flex path: the input is copied once into a zero-padded `[B, F+2d, Cin]` buffer. With d = 1,
+//! The Flex path has two [`Algorithm`]s, picked by size ([`Algorithm::for_rows`]):
+//!
+//! **im2col.** The input is copied once into a zero-padded `[B, F+2d, Cin]` buffer. With d = 1,
 //! row t of the im2col matrix `[x[t−1] | x[t] | x[t+1]]` is then the contiguous slice starting at
 //! padded row t, so a strided view with row stride Cin (rows overlap) *is* the im2col matrix and
 //! goes straight into the GEMM with the weight as `[3·Cin, Cout]`. The backward pass reuses the
@@ -13,6 +15,9 @@
 //! With d > 1 the three taps of a row are not adjacent, so the im2col matrix `[B·F, 3·Cin]` is
 //! copied out (in parallel, once, and kept for ∂w) and the same single GEMMs run on it: one
 //! GEMM with K = 3·Cin instead of three with K = Cin and the adds between them.
+//!
+//! **Winograd F(4, 3)** (`kernels/winograd.rs`): the same products with half the multiplies, in
+//! all three passes, for the large shapes where the GEMMs dominate.
 
 use burn::prelude::*;
 use burn::tensor::module::conv1d;
@@ -28,11 +33,52 @@ pub fn conv_k3(x: Tensor<3>, weight: Tensor<3>, bias: Tensor<1>) -> Tensor<3> {
 }
 
 /// [`conv_k3`] with dilation `d ≥ 1` (`d` zero frames of padding each side, so the length is
-/// kept): `y[t] = bias + Σ_k W_k · x[t + (k − 1)·d]`.
+/// kept): `y[t] = bias + Σ_k W_k · x[t + (k − 1)·d]`, by the faster [`Algorithm`] for the shape.
 ///
 /// # Panics
 /// If the shapes do not fit together or `d` is 0 (caller bugs).
 pub fn conv_k3_dilated(x: Tensor<3>, weight: Tensor<3>, bias: Tensor<1>, d: usize) -> Tensor<3> {
+    let [b, f, _] = x.dims();
+    let algorithm = Algorithm::for_rows(b * f);
+    conv_k3_dilated_with(x, weight, bias, d, algorithm)
+}
+
+/// How the Flex path computes the convolution (other backends run [`conv_k3_dilated_reference`]).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Algorithm {
+    /// im2col: one GEMM with K = 3·Cin over all B·F rows.
+    Im2col,
+    /// Winograd F(4, 3) (`kernels/winograd.rs`): six GEMMs with K = Cin over B·F/4 rows each,
+    /// half the multiplies, plus transforms that read and write the input and output once more.
+    Winograd,
+}
+
+impl Algorithm {
+    /// The faster algorithm for a convolution over `rows = B·F` frames: Winograd from 512. Measured here (2-core AVX2, forward + backward, each alone): at the
+    /// paper's training shape (8,192 rows, 256 → 256) Winograd takes 0.42–0.49× im2col's forward
+    /// and 0.75–0.95× its forward + backward; at the fast preset's (1,056 rows, 128 → 128) about
+    /// 0.8×; on one 128-frame sampling sequence its forward is 1.15× slower (six GEMMs of 32
+    /// rows), hence im2col there.
+    pub fn for_rows(rows: usize) -> Self {
+        if rows >= 512 {
+            Self::Winograd
+        } else {
+            Self::Im2col
+        }
+    }
+}
+
+/// [`conv_k3_dilated`] by the given algorithm (the choice changes rounding, not the result).
+///
+/// # Panics
+/// If the shapes do not fit together or `d` is 0 (caller bugs).
+pub fn conv_k3_dilated_with(
+    x: Tensor<3>,
+    weight: Tensor<3>,
+    bias: Tensor<1>,
+    d: usize,
+    algorithm: Algorithm,
+) -> Tensor<3> {
     let [_, _, cin] = x.dims();
     let [_, w_cin, k] = weight.dims();
     assert!(
@@ -41,9 +87,11 @@ pub fn conv_k3_dilated(x: Tensor<3>, weight: Tensor<3>, bias: Tensor<1>, d: usiz
         weight.dims()
     );
     #[cfg(feature = "flex")]
-    if let Some(y) = fast::conv_k3(&x, &weight, &bias, d) {
+    if let Some(y) = fast::conv_k3(&x, &weight, &bias, d, algorithm) {
         return y;
     }
+    #[cfg(not(feature = "flex"))]
+    let _ = algorithm;
     conv_k3_dilated_reference(x, weight, bias, d)
 }
 
@@ -78,6 +126,7 @@ mod fast {
     use crate::kernels::flex_buf::{
         column_sums, contiguous, im2col_k3, matmul, pad_time, reshape, tensor, values, view,
     };
+    use crate::kernels::winograd::{self, Tiling};
 
     /// The fast path, or None if the tensors are not all on Flex.
     pub(super) fn conv_k3(
@@ -85,16 +134,17 @@ mod fast {
         weight: &Tensor<3>,
         bias: &Tensor<1>,
         d: usize,
+        algorithm: Algorithm,
     ) -> Option<Tensor<3>> {
         let inputs = [bridge::peek(x), bridge::peek(weight), bridge::peek(bias)];
         match bridge::placement(&inputs) {
             Placement::Flex => {
                 let [x, w, b] = inputs.map(bridge::into_flex);
-                Some(bridge::from_flex(forward(x, w, b, d).y))
+                Some(bridge::from_flex(forward(x, w, b, d, algorithm).y))
             }
             Placement::FlexAutodiff => {
                 let [x, w, b] = inputs.map(bridge::into_ad);
-                Some(bridge::from_ad(autodiff(x, w, b, d)))
+                Some(bridge::from_ad(autodiff(x, w, b, d, algorithm)))
             }
             Placement::Other => None,
         }
@@ -113,7 +163,14 @@ mod fast {
 
     /// What the backward pass needs.
     #[derive(Clone, Debug)]
-    struct Saved {
+    enum Saved {
+        Im2col(Im2colSaved),
+        Winograd(WinogradSaved),
+    }
+
+    /// What im2col's backward pass needs.
+    #[derive(Clone, Debug)]
+    struct Im2colSaved {
         dims: Dims,
         /// d = 1: the zero-padded input `[B, F+2, Cin]`; d > 1: the im2col matrix
         /// `[B·F, 3·Cin]` (row `b·F + t` = padded rows t, t+d, t+2d).
@@ -122,18 +179,62 @@ mod fast {
         wcat: FlexTensor,
     }
 
+    /// What Winograd's backward pass needs.
+    #[derive(Clone, Debug)]
+    struct WinogradSaved {
+        dims: Dims,
+        /// The input's transform `[T, 6, Cin]` (for ∂w).
+        v: FlexTensor,
+        /// The weight `[Cout, Cin, 3]` (for ∂x).
+        w: FlexTensor,
+    }
+
     struct Forward {
         y: FlexTensor,
         saved: Saved,
     }
 
-    fn forward(x: FlexTensor, w: FlexTensor, bias: FlexTensor, d: usize) -> Forward {
+    fn forward(
+        x: FlexTensor,
+        w: FlexTensor,
+        bias: FlexTensor,
+        d: usize,
+        algorithm: Algorithm,
+    ) -> Forward {
         let x = contiguous(x);
         let w = contiguous(w);
         let bias = contiguous(bias);
         let [b, f, cin] = dims3(&x);
         let cout = w.layout().shape()[0];
         let dims = Dims { b, f, cin, cout, d };
+        match algorithm {
+            Algorithm::Im2col => forward_im2col(x, w, bias, dims),
+            Algorithm::Winograd => forward_winograd(x, w, bias, dims),
+        }
+    }
+
+    /// The inputs are contiguous (see [`forward`]).
+    fn forward_winograd(x: FlexTensor, w: FlexTensor, bias: FlexTensor, dims: Dims) -> Forward {
+        let Dims {
+            b, f, cin, cout, ..
+        } = dims;
+        let u = winograd::weight_transform(values(&w), [cout, cin]);
+        let out = winograd::convolve(
+            values(&x),
+            u,
+            Some(values(&bias)),
+            dims.tiling(),
+            [cin, cout],
+        );
+        Forward {
+            y: tensor(out.y, &[b, f, cout]),
+            saved: Saved::Winograd(WinogradSaved { dims, v: out.v, w }),
+        }
+    }
+
+    /// The inputs are contiguous (see [`forward`]).
+    fn forward_im2col(x: FlexTensor, w: FlexTensor, bias: FlexTensor, dims: Dims) -> Forward {
+        let Dims { b, f, cin, cout, d } = dims;
         let wcat = tensor(weight_as_gemm(values(&w), cin, cout), &[3 * cin, cout]);
         let (cols, mut y) = if d == 1 {
             let xp = tensor(pad_time(values(&x), b, f, cin, 1), &[b, f + 2, cin]);
@@ -153,7 +254,7 @@ mod fast {
         add_bias(y.storage_mut::<f32>(), values(&bias));
         Forward {
             y,
-            saved: Saved { dims, cols, wcat },
+            saved: Saved::Im2col(Im2colSaved { dims, cols, wcat }),
         }
     }
 
@@ -214,6 +315,16 @@ mod fast {
         });
     }
 
+    impl Dims {
+        fn tiling(&self) -> Tiling {
+            Tiling {
+                b: self.b,
+                f: self.f,
+                d: self.d,
+            }
+        }
+    }
+
     fn dims3(t: &FlexTensor) -> [usize; 3] {
         let s = t.layout().shape();
         [s[0], s[1], s[2]]
@@ -227,8 +338,38 @@ mod fast {
     }
 
     fn backward(saved: &Saved, gy: FlexTensor, want: [bool; 3]) -> Grads {
-        let Dims { b, f, cin, cout, d } = saved.dims;
         let gy = contiguous(gy);
+        let (x, w, cout) = match saved {
+            Saved::Im2col(saved) => backward_im2col(saved, &gy, want),
+            Saved::Winograd(saved) => backward_winograd(saved, &gy, want),
+        };
+        let bias = want[2].then(|| tensor(column_sums(values(&gy), cout), &[cout]));
+        Grads { x, w, bias }
+    }
+
+    /// ∂x and ∂w (None where not wanted), and Cout.
+    type DataGrads = (Option<FlexTensor>, Option<FlexTensor>, usize);
+
+    fn backward_winograd(saved: &WinogradSaved, gy: &FlexTensor, want: [bool; 3]) -> DataGrads {
+        let Dims {
+            b, f, cin, cout, ..
+        } = saved.dims;
+        let tiling = saved.dims.tiling();
+        // ∂x[s] = Σ_k W_{2−k} · ∂y[s + (k − 1)·d]: the same convolution of ∂y, transposed weight.
+        let x = want[0].then(|| {
+            let u = winograd::weight_transform_transposed(values(&saved.w), [cout, cin]);
+            let dx = winograd::convolve(values(gy), u, None, tiling, [cout, cin]).y;
+            tensor(dx, &[b, f, cin])
+        });
+        let w = want[1].then(|| {
+            let gw = winograd::weight_gradient(&saved.v, values(gy), tiling, [cin, cout]);
+            tensor(gw, &[cout, cin, 3])
+        });
+        (x, w, cout)
+    }
+
+    fn backward_im2col(saved: &Im2colSaved, gy: &FlexTensor, want: [bool; 3]) -> DataGrads {
+        let Dims { b, f, cin, cout, d } = saved.dims;
         let wflip = || {
             tensor(
                 weight_flipped_t(values(&saved.wcat), cin, cout),
@@ -236,7 +377,7 @@ mod fast {
             )
         };
         let (x, w) = if d == 1 {
-            let gyp = tensor(pad_time(values(&gy), b, f, cout, 1), &[b, f + 2, cout]);
+            let gyp = tensor(pad_time(values(gy), b, f, cout, 1), &[b, f + 2, cout]);
             let x = want[0].then(|| {
                 let cols = view(
                     &gyp,
@@ -259,7 +400,7 @@ mod fast {
         } else {
             // ∂x[s] = Σ_k' W_{2−k'}ᵀ · gy_padded[s + k'·d]: the same dilated im2col, of ∂y.
             let x = want[0].then(|| {
-                let gcols = tensor(im2col_k3(values(&gy), b, f, cout, d), &[b * f, 3 * cout]);
+                let gcols = tensor(im2col_k3(values(gy), b, f, cout, d), &[b * f, 3 * cout]);
                 reshape(matmul(gcols, wflip()), &[b, f, cin])
             });
             let w = want[1].then(|| {
@@ -274,8 +415,7 @@ mod fast {
                 &[cout, cin, 3],
             )
         });
-        let bias = want[2].then(|| tensor(column_sums(values(&gy), cout), &[cout]));
-        Grads { x, w, bias }
+        (x, w, cout)
     }
 
     #[derive(Debug)]
@@ -301,6 +441,7 @@ mod fast {
         w: bridge::AdTensor,
         b: bridge::AdTensor,
         d: usize,
+        algorithm: Algorithm,
     ) -> bridge::AdTensor {
         let (x, gx) = x.into_parts();
         let (w, gw) = w.into_parts();
@@ -311,10 +452,10 @@ mod fast {
             .stateful()
         {
             OpsKind::Tracked(prep) => {
-                let out = forward(x, w, b, d);
+                let out = forward(x, w, b, d, algorithm);
                 prep.finish(out.saved, out.y)
             }
-            OpsKind::UnTracked(prep) => prep.finish(forward(x, w, b, d).y),
+            OpsKind::UnTracked(prep) => prep.finish(forward(x, w, b, d, algorithm).y),
         }
     }
 }
@@ -324,79 +465,104 @@ mod tests {
     use super::*;
     use crate::kernels::test_util::{assert_close, grad_of, random};
 
-    #[test]
-    fn forward_matches_burn_conv1d() {
-        let dev = Device::flex();
-        for (b, f, cin, cout) in [(2, 5, 3, 4), (3, 1, 8, 2), (1, 16, 33, 17)] {
-            let x = random([b, f, cin], &dev);
-            let w = random([cout, cin, 3], &dev);
-            let bias = random([cout], &dev);
-            let got = conv_k3(x.clone(), w.clone(), bias.clone());
-            let want = conv_k3_reference(x, w, bias);
-            assert_close("conv_k3 y", got, want, 1e-5);
-        }
-    }
+    const BOTH: [Algorithm; 2] = [Algorithm::Im2col, Algorithm::Winograd];
 
-    #[test]
-    fn gradients_match_burn_conv1d() {
+    /// Output and all three gradients of one shape, by `algorithm`, against Burn's `conv1d`.
+    fn check(algorithm: Algorithm, [b, f, cin, cout, d]: [usize; 5], tol: f32) {
+        let name = |what: &str| format!("{algorithm:?} {what} (B{b} F{f} {cin}→{cout} d{d})");
         let dev = Device::flex().autodiff();
-        for (b, f, cin, cout) in [(2, 5, 3, 4), (3, 2, 8, 6), (2, 9, 16, 24)] {
-            let x = random([b, f, cin], &dev).require_grad();
-            let w = random([cout, cin, 3], &dev).require_grad();
-            let bias = random([cout], &dev).require_grad();
-            let r = random([b, f, cout], &dev);
-            let grads = (conv_k3(x.clone(), w.clone(), bias.clone()) * r.clone())
-                .sum()
-                .backward();
-            let want = (conv_k3_reference(x.clone(), w.clone(), bias.clone()) * r)
-                .sum()
-                .backward();
-            assert_close("conv_k3 dx", grad_of(&x, &grads), grad_of(&x, &want), 1e-5);
-            assert_close("conv_k3 dw", grad_of(&w, &grads), grad_of(&w, &want), 1e-5);
-            assert_close(
-                "conv_k3 db",
-                grad_of(&bias, &grads),
-                grad_of(&bias, &want),
-                1e-5,
-            );
+        let x = random([b, f, cin], &dev).require_grad();
+        let w = random([cout, cin, 3], &dev).require_grad();
+        let bias = random([cout], &dev).require_grad();
+        let r = random([b, f, cout], &dev);
+        let y = conv_k3_dilated_with(x.clone(), w.clone(), bias.clone(), d, algorithm);
+        let y_ref = conv_k3_dilated_reference(x.clone(), w.clone(), bias.clone(), d);
+        assert_close(&name("y"), y.clone(), y_ref.clone(), tol);
+        let grads = (y * r.clone()).sum().backward();
+        let want = (y_ref * r).sum().backward();
+        assert_close(&name("dx"), grad_of(&x, &grads), grad_of(&x, &want), tol);
+        assert_close(&name("dw"), grad_of(&w, &grads), grad_of(&w, &want), tol);
+        assert_close(
+            &name("db"),
+            grad_of(&bias, &grads),
+            grad_of(&bias, &want),
+            tol,
+        );
+        // Without autodiff (the sampler's path) the forward is the same kernel.
+        let plain = Device::flex();
+        let (xp, wp, bp) = (
+            random([b, f, cin], &plain),
+            random([cout, cin, 3], &plain),
+            random([cout], &plain),
+        );
+        let got = conv_k3_dilated_with(xp.clone(), wp.clone(), bp.clone(), d, algorithm);
+        assert_close(
+            &name("plain y"),
+            got,
+            conv_k3_dilated_reference(xp, wp, bp, d),
+            tol,
+        );
+    }
+
+    #[test]
+    fn both_algorithms_match_burn_conv1d() {
+        for shape in [
+            [2, 5, 3, 4, 1],
+            [3, 1, 8, 2, 1],
+            [1, 16, 33, 17, 1],
+            [2, 9, 16, 24, 1],
+        ] {
+            for algorithm in BOTH {
+                check(algorithm, shape, 1e-5);
+            }
         }
     }
 
     #[test]
-    fn dilated_matches_burn_conv1d_forward_and_gradients() {
-        for (b, f, cin, cout, d) in [(2, 9, 3, 4, 2), (1, 16, 8, 5, 3), (3, 5, 4, 6, 4)] {
-            let dev = Device::flex();
-            let x = random([b, f, cin], &dev);
-            let w = random([cout, cin, 3], &dev);
-            let bias = random([cout], &dev);
-            let got = conv_k3_dilated(x.clone(), w.clone(), bias.clone(), d);
-            let want = conv_k3_dilated_reference(x, w, bias, d);
-            assert_close("dilated y", got, want, 1e-5);
-
-            let dev = Device::flex().autodiff();
-            let x = random([b, f, cin], &dev).require_grad();
-            let w = random([cout, cin, 3], &dev).require_grad();
-            let bias = random([cout], &dev).require_grad();
-            let r = random([b, f, cout], &dev);
-            let y = conv_k3_dilated(x.clone(), w.clone(), bias.clone(), d);
-            let grads = (y * r.clone()).sum().backward();
-            let y_ref = conv_k3_dilated_reference(x.clone(), w.clone(), bias.clone(), d);
-            let want = (y_ref * r).sum().backward();
-            assert_close("dilated dx", grad_of(&x, &grads), grad_of(&x, &want), 1e-5);
-            assert_close("dilated dw", grad_of(&w, &grads), grad_of(&w, &want), 1e-4);
-            let (gb, wb) = (grad_of(&bias, &grads), grad_of(&bias, &want));
-            assert_close("dilated db", gb, wb, 1e-5);
+    fn both_algorithms_match_burn_conv1d_dilated() {
+        for shape in [[2, 9, 3, 4, 2], [1, 16, 8, 5, 3], [3, 5, 4, 6, 4]] {
+            for algorithm in BOTH {
+                check(algorithm, shape, 1e-5);
+            }
         }
+    }
+
+    /// Lengths that leave a Winograd block short (37 = 9 tiles and a frame), a dilation longer
+    /// than the clip (every tile holds one frame), one frame, and the paper's width (F(4, 3)'s
+    /// rounding grows with the sum's length: here about 3e-6 of the largest output).
+    #[test]
+    fn winograd_handles_short_blocks_long_dilations_and_wide_layers() {
+        for shape in [
+            [1, 37, 64, 48, 1],
+            [2, 7, 5, 3, 10],
+            [1, 1, 4, 4, 1],
+            [3, 23, 16, 8, 5],
+            [2, 128, 256, 256, 4],
+        ] {
+            check(Algorithm::Winograd, shape, 1e-5);
+        }
+    }
+
+    #[test]
+    fn the_shape_picks_the_algorithm() {
+        assert_eq!(Algorithm::for_rows(64 * 128), Algorithm::Winograd);
+        assert_eq!(Algorithm::for_rows(11 * 96), Algorithm::Winograd);
+        assert_eq!(Algorithm::for_rows(512), Algorithm::Winograd);
+        assert_eq!(Algorithm::for_rows(511), Algorithm::Im2col);
+        assert_eq!(Algorithm::for_rows(128), Algorithm::Im2col);
     }
 
     #[test]
     fn input_without_grad_still_trains_the_weight() {
         let dev = Device::flex().autodiff();
-        let x = random([2, 4, 3], &dev);
-        let w = random([5, 3, 3], &dev).require_grad();
-        let bias = random([5], &dev);
-        let grads = conv_k3(x.clone(), w.clone(), bias.clone()).sum().backward();
-        let want = conv_k3_reference(x, w.clone(), bias).sum().backward();
-        assert_close("conv_k3 dw", grad_of(&w, &grads), grad_of(&w, &want), 1e-5);
+        for algorithm in BOTH {
+            let x = random([2, 4, 3], &dev);
+            let w = random([5, 3, 3], &dev).require_grad();
+            let bias = random([5], &dev);
+            let y = conv_k3_dilated_with(x.clone(), w.clone(), bias.clone(), 1, algorithm);
+            let grads = y.sum().backward();
+            let want = conv_k3_reference(x, w.clone(), bias).sum().backward();
+            assert_close("conv_k3 dw", grad_of(&w, &grads), grad_of(&w, &want), 1e-5);
+        }
     }
 }

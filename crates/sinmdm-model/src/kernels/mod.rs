@@ -14,6 +14,8 @@ mod fast_math;
 mod flex_buf;
 #[cfg(all(test, feature = "flex"))]
 mod test_util;
+#[cfg(feature = "flex")]
+mod winograd;
 
 pub mod conv_k3;
 pub mod dropout;

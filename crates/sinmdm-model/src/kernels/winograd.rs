@@ -1,0 +1,351 @@
+//! Winograd's minimal filtering F(4, 3) for the kernel-3 temporal convolution of
+//! [`super::conv_k3`]: four outputs of a 3-tap filter from six inputs with six multiplies
+//! instead of twelve, so the convolution's GEMMs do half the work of im2col's (K = Cin six
+//! times over a quarter of the rows, against K = 3·Cin over all of them).
+//!
+//! Channels last, `x [B, F, Cin]`, dilation `d`, `d` zero frames of padding each side:
+//! `y[t] = Σ_k W_kᵀ x[t + (k − 1)·d]` with `W_k [Cin, Cout]` (`W_k[i, o] = w[o, i, k]`).
+//!
+//! ```text
+//! tile (q, r):  outputs t0 + i·d, i = 0..4;   inputs t0 + (l − 1)·d, l = 0..6;   t0 = 4dq + r
+//! V_l = Σ_m Bᵀ[l, m] x_m          (input transform, per tile,  [T, 6, Cin])
+//! U_l = Σ_k G[l, k] W_k           (weight transform,            [6, Cin, Cout])
+//! M_l = V_l U_l                   (six GEMMs, one batched call, [6, T, Cout])
+//! y_i = Σ_l Aᵀ[i, l] M_l          (output transform, per tile)
+//! ```
+//!
+//! Block q holds frames `[4dq, 4d(q+1))` and its `d` tiles (one per residue r of t mod d), so the
+//! tiles of a block write a contiguous run of output rows and blocks run in parallel. Frames past
+//! the clip's end read and write nothing; a block's missing tiles are not made.
+//!
+//! The backward pass reuses the forward algebra: `∂x` is the same convolution of `∂y` with the
+//! flipped, transposed weight (`W'_k = W_{2−k}ᵀ`); `∂W_k = Σ_l G[l, k] · Σ_tiles V_lᵀ ∂M_l` with
+//! `∂M_l = Σ_i Aᵀ[i, l] ∂y_i`, the six GEMMs again over the saved `V`. Interpolation points 0, ±1,
+//! ±2, ∞: in f32 the products stay within ~2e-6 of the exact sum relative to its largest value
+//! (im2col: ~2e-7), well inside the parity tolerances (tests in `conv_k3.rs`).
+
+use burn_flex::FlexTensor;
+use rayon::prelude::*;
+
+use crate::kernels::flex_buf::{contiguous, matmul, tensor, values, view};
+
+/// Outputs per tile (the 4 of F(4, 3)).
+const M: usize = 4;
+/// Inputs per tile and GEMMs per convolution (M + 3 − 1).
+const N: usize = 6;
+
+/// `G`, the 6 × 3 filter transform.
+const G: [[f64; 3]; N] = [
+    [1.0 / 4.0, 0.0, 0.0],
+    [-1.0 / 6.0, -1.0 / 6.0, -1.0 / 6.0],
+    [-1.0 / 6.0, 1.0 / 6.0, -1.0 / 6.0],
+    [1.0 / 24.0, 1.0 / 12.0, 1.0 / 6.0],
+    [1.0 / 24.0, -1.0 / 12.0, 1.0 / 6.0],
+    [0.0, 0.0, 1.0],
+];
+
+/// The tiles of one convolution's `B` sequences of `F` frames at dilation `d`.
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct Tiling {
+    pub(crate) b: usize,
+    pub(crate) f: usize,
+    pub(crate) d: usize,
+}
+
+impl Tiling {
+    /// Frames per block (`4d`).
+    fn block(&self) -> usize {
+        M * self.d
+    }
+
+    /// Tiles per sequence: `d` per full block, one per frame of a short last block.
+    fn per_sequence(&self) -> usize {
+        let blocks = self.f.div_ceil(self.block());
+        (blocks - 1) * self.d + self.d.min(self.f - (blocks - 1) * self.block())
+    }
+
+    /// All tiles, `B ·` [`Self::per_sequence`].
+    pub(crate) fn tiles(&self) -> usize {
+        self.b * self.per_sequence()
+    }
+
+    /// Sequence and first output frame `t0` of tile `n`.
+    fn locate(&self, n: usize) -> (usize, usize) {
+        let per = self.per_sequence();
+        let (seq, within) = (n / per, n % per);
+        let (q, r) = (within / self.d, within % self.d);
+        (seq, q * self.block() + r)
+    }
+}
+
+/// `U [6, Cin, Cout]` of a forward convolution with `w [Cout, Cin, 3]` (PyTorch layout):
+/// `U[l, i, o] = Σ_k G[l, k] · w[o, i, k]`, a transposed view of [`transform_rows`]'s buffer
+/// (the GEMM packs its operands either way; reading `w` in order is what matters here).
+pub(crate) fn weight_transform(w: &[f32], [cout, cin]: [usize; 2]) -> FlexTensor {
+    let u = transform_rows(w, [cout, cin], false);
+    view(
+        &u,
+        &[N, cin, cout],
+        &[(cout * cin) as isize, 1, cin as isize],
+        0,
+    )
+}
+
+/// `U' [6, Cout, Cin]` of the transposed convolution (`Cout → Cin`, the ∂x of a convolution with
+/// `w [Cout, Cin, 3]`), whose taps are `W'_k = W_{2−k}ᵀ`: `U'[l, o, i] = Σ_k G[l, k] · w[o, i, 2 − k]`.
+pub(crate) fn weight_transform_transposed(w: &[f32], [cout, cin]: [usize; 2]) -> FlexTensor {
+    transform_rows(w, [cout, cin], true)
+}
+
+/// `[6, Cout, Cin]`: `Σ_k G[l, k] · w[o, i, k]` (taps reversed if `flip`), filled in `w`'s order.
+fn transform_rows(w: &[f32], [cout, cin]: [usize; 2], flip: bool) -> FlexTensor {
+    let mut u = vec![0.0f32; N * cout * cin];
+    u.par_chunks_mut(cin).enumerate().for_each(|(row, out)| {
+        let (l, o) = (row / cout, row % cout);
+        for (i, v) in out.iter_mut().enumerate() {
+            let t = &w[(o * cin + i) * 3..(o * cin + i + 1) * 3];
+            let taps = if flip {
+                [t[2], t[1], t[0]]
+            } else {
+                [t[0], t[1], t[2]]
+            };
+            *v = transform_taps(l, taps);
+        }
+    });
+    tensor(u, &[N, cout, cin])
+}
+
+/// Row `l` of `G` applied to three taps, in f64.
+fn transform_taps(l: usize, taps: [f32; 3]) -> f32 {
+    let [a, b, c] = taps.map(f64::from);
+    (G[l][0] * a + G[l][1] * b + G[l][2] * c) as f32
+}
+
+/// `V [T, 6, C]`: the input transform `Bᵀ x` of every tile of `x [B, F, C]`.
+fn input_transform(x: &[f32], tiling: Tiling, c: usize) -> FlexTensor {
+    let Tiling { f, d, .. } = tiling;
+    let zero = vec![0.0f32; c];
+    let mut v = vec![0.0f32; tiling.tiles() * N * c];
+    v.par_chunks_mut(N * c).enumerate().for_each(|(n, out)| {
+        let (seq, t0) = tiling.locate(n);
+        let row = |l: usize| -> &[f32] {
+            match (t0 + l * d).checked_sub(d).filter(|&t| t < f) {
+                Some(t) => &x[(seq * f + t) * c..(seq * f + t + 1) * c],
+                None => &zero,
+            }
+        };
+        let (x0, x1, x2, x3, x4, x5) = (row(0), row(1), row(2), row(3), row(4), row(5));
+        let (v01, rest) = out.split_at_mut(2 * c);
+        let (v0, v1) = v01.split_at_mut(c);
+        let (v23, v45) = rest.split_at_mut(2 * c);
+        let (v2, v3) = v23.split_at_mut(c);
+        let (v4, v5) = v45.split_at_mut(c);
+        for j in 0..c {
+            let (a0, a1, a2, a3, a4, a5) = (x0[j], x1[j], x2[j], x3[j], x4[j], x5[j]);
+            v0[j] = 4.0 * a0 - 5.0 * a2 + a4;
+            v1[j] = -4.0 * (a1 + a2) + a3 + a4;
+            v2[j] = 4.0 * (a1 - a2) - a3 + a4;
+            v3[j] = 2.0 * (a3 - a1) + a4 - a2;
+            v4[j] = 2.0 * (a1 - a3) + a4 - a2;
+            v5[j] = 4.0 * a1 - 5.0 * a3 + a5;
+        }
+    });
+    tensor(v, &[tiling.tiles(), N, c])
+}
+
+/// The six GEMMs `M_l = V_l U_l`: `[6, T, Cout]`.
+fn products(v: &FlexTensor, u: FlexTensor, tiles: usize, cin: usize) -> FlexTensor {
+    let v_planes = view(
+        v,
+        &[N, tiles, cin],
+        &[cin as isize, (N * cin) as isize, 1],
+        0,
+    );
+    contiguous(matmul(v_planes, u))
+}
+
+/// `y [B, F, Cout]` (plus `bias` if given) from the products `M [6, T, Cout]`: `Aᵀ M` per tile.
+fn output_transform(m: &[f32], tiling: Tiling, cout: usize, bias: Option<&[f32]>) -> Vec<f32> {
+    let Tiling { f, d, .. } = tiling;
+    let (tiles, per) = (tiling.tiles(), tiling.per_sequence());
+    let mut y = vec![0.0f32; tiling.b * f * cout];
+    y.par_chunks_mut(f * cout)
+        .enumerate()
+        .for_each(|(seq, ys)| {
+            ys.par_chunks_mut(tiling.block() * cout)
+                .enumerate()
+                .for_each(|(q, block)| {
+                    let frames = block.len() / cout;
+                    for r in 0..d.min(frames) {
+                        let n = seq * per + q * d + r;
+                        let plane =
+                            |l: usize| &m[(l * tiles + n) * cout..(l * tiles + n + 1) * cout];
+                        let (m0, m1, m2, m3, m4, m5) =
+                            (plane(0), plane(1), plane(2), plane(3), plane(4), plane(5));
+                        for i in 0..M {
+                            let t = r + i * d;
+                            if t >= frames {
+                                break;
+                            }
+                            let out = &mut block[t * cout..(t + 1) * cout];
+                            for j in 0..cout {
+                                let (p, s) = (m1[j] + m2[j], m1[j] - m2[j]);
+                                let (p2, s2) = (m3[j] + m4[j], m3[j] - m4[j]);
+                                out[j] = match i {
+                                    0 => m0[j] + p + p2,
+                                    1 => s + 2.0 * s2,
+                                    2 => p + 4.0 * p2,
+                                    _ => s + 8.0 * s2 + m5[j],
+                                } + bias.map_or(0.0, |b| b[j]);
+                            }
+                        }
+                    }
+                });
+        });
+    y
+}
+
+/// `∂M [T, 6, Cout]`: `A ∂y` per tile of `gy [B, F, Cout]` (frames past the end read as zero).
+fn output_gradient_transform(gy: &[f32], tiling: Tiling, c: usize) -> FlexTensor {
+    let Tiling { f, d, .. } = tiling;
+    let zero = vec![0.0f32; c];
+    let mut g = vec![0.0f32; tiling.tiles() * N * c];
+    g.par_chunks_mut(N * c).enumerate().for_each(|(n, out)| {
+        let (seq, t0) = tiling.locate(n);
+        let row = |i: usize| -> &[f32] {
+            let t = t0 + i * d;
+            if t < f {
+                &gy[(seq * f + t) * c..(seq * f + t + 1) * c]
+            } else {
+                &zero
+            }
+        };
+        let (g0, g1, g2, g3) = (row(0), row(1), row(2), row(3));
+        for j in 0..c {
+            let (a0, a1, a2, a3) = (g0[j], g1[j], g2[j], g3[j]);
+            let (even, odd) = (a0 + a2, a1 + a3);
+            let (even4, odd2) = (a0 + 4.0 * a2, 2.0 * a1 + 8.0 * a3);
+            out[j] = a0;
+            out[c + j] = even + odd;
+            out[2 * c + j] = even - odd;
+            out[3 * c + j] = even4 + odd2;
+            out[4 * c + j] = even4 - odd2;
+            out[5 * c + j] = a3;
+        }
+    });
+    tensor(g, &[tiling.tiles(), N, c])
+}
+
+/// A forward convolution: the output `[B, F, Cout]` and the input transform `V` (kept for ∂w).
+pub(crate) struct Convolved {
+    pub(crate) y: Vec<f32>,
+    pub(crate) v: FlexTensor,
+}
+
+/// `y = conv(x) + bias` for `x [B, F, Cin]` with the transformed weight `u [6, Cin, Cout]`
+/// (from [`weight_transform`], or [`weight_transform_transposed`] for a ∂x).
+pub(crate) fn convolve(
+    x: &[f32],
+    u: FlexTensor,
+    bias: Option<&[f32]>,
+    tiling: Tiling,
+    [cin, cout]: [usize; 2],
+) -> Convolved {
+    let v = input_transform(x, tiling, cin);
+    let m = products(&v, u, tiling.tiles(), cin);
+    let y = output_transform(values(&m), tiling, cout, bias);
+    Convolved { y, v }
+}
+
+/// `∂w [Cout, Cin, 3]` from the saved input transform `V [T, 6, Cin]` and `gy [B, F, Cout]`.
+pub(crate) fn weight_gradient(
+    v: &FlexTensor,
+    gy: &[f32],
+    tiling: Tiling,
+    [cin, cout]: [usize; 2],
+) -> Vec<f32> {
+    let tiles = tiling.tiles();
+    let gm = output_gradient_transform(gy, tiling, cout);
+    // ∂Uᵀ_l = ∂M_lᵀ V_l, `[6, Cout, Cin]`, so that each ∂w row below reads it in order.
+    let gm_t = view(
+        &gm,
+        &[N, cout, tiles],
+        &[cout as isize, 1, (N * cout) as isize],
+        0,
+    );
+    let v_planes = view(
+        v,
+        &[N, tiles, cin],
+        &[cin as isize, (N * cin) as isize, 1],
+        0,
+    );
+    let du_t = contiguous(matmul(gm_t, v_planes));
+    let du_t = values(&du_t);
+    let mut gw = vec![0.0f32; cout * cin * 3];
+    gw.par_chunks_mut(cin * 3).enumerate().for_each(|(o, row)| {
+        let plane = |l: usize| &du_t[(l * cout + o) * cin..(l * cout + o + 1) * cin];
+        let planes: [&[f32]; N] = std::array::from_fn(plane);
+        for (i, taps) in row.chunks_exact_mut(3).enumerate() {
+            for (k, tap) in taps.iter_mut().enumerate() {
+                let sum: f64 = (0..N).map(|l| G[l][k] * f64::from(planes[l][i])).sum();
+                *tap = sum as f32;
+            }
+        }
+    });
+    gw
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Every output frame of every sequence belongs to exactly one tile, whatever the length and
+    /// dilation, and no tile is empty.
+    #[test]
+    fn tiles_cover_each_frame_once() {
+        for (b, f, d) in [
+            (1, 1, 1),
+            (2, 37, 1),
+            (1, 96, 10),
+            (3, 7, 10),
+            (2, 128, 20),
+            (1, 41, 4),
+        ] {
+            let tiling = Tiling { b, f, d };
+            let mut hits = vec![0u32; b * f];
+            for n in 0..tiling.tiles() {
+                let (seq, t0) = tiling.locate(n);
+                assert!(
+                    seq < b && t0 < f,
+                    "tile {n} of {tiling:?} starts past the clip"
+                );
+                for i in 0..M {
+                    if t0 + i * d < f {
+                        hits[seq * f + t0 + i * d] += 1;
+                    }
+                }
+            }
+            assert!(hits.iter().all(|&h| h == 1), "{tiling:?}: {hits:?}");
+        }
+    }
+
+    /// The three transforms compose to the 3-tap filter on one tile:
+    /// `Aᵀ[(G g) ⊙ (Bᵀ x)] = [Σ_k g_k x_{i+k}]_i`, with one channel in and out.
+    #[test]
+    fn transforms_compose_to_the_convolution() {
+        let frames = [-1.2f32, 2.0, 0.7, -0.4];
+        let taps = [0.5f32, -0.25, 1.5];
+        // Four frames are one tile, whose six inputs are frames −1..=4: the ends are padding.
+        let tiling = Tiling { b: 1, f: 4, d: 1 };
+        assert_eq!(tiling.tiles(), 1);
+        let v = input_transform(&frames, tiling, 1);
+        let u = weight_transform(&taps, [1, 1]);
+        let m = products(&v, u, tiling.tiles(), 1);
+        let y = output_transform(values(&m), tiling, 1, Some(&[0.125]));
+        let padded = [0.0, frames[0], frames[1], frames[2], frames[3], 0.0];
+        for (i, got) in y.iter().enumerate() {
+            let want: f32 = 0.125 + (0..3).map(|k| taps[k] * padded[i + k]).sum::<f32>();
+            assert!((got - want).abs() < 4e-6, "output {i}: {got} vs {want}");
+        }
+    }
+}
