@@ -1,7 +1,7 @@
 //! The kernel-3 temporal convolution by each algorithm (im2col, Winograd F(4, 3)), forward
 //! alone and forward + backward, at the shapes that matter: the paper's training step
 //! (B = 64 × 128 frames, 256 → 256), the fast preset's (B = 11 × 96, 128 → 128, dilation 2) and
-//! one sampling sequence (128 frames, 256 → 256). `Algorithm::for_rows` picks between them.
+//! one sampling sequence (128 frames, 256 → 256). `Algorithm::for_shape` picks between them.
 //! Each call runs inside the rayon pool, as the trainer's and the sampler's do.
 
 use burn::prelude::*;

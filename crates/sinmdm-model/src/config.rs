@@ -5,6 +5,7 @@ use burn::prelude::Device;
 use serde::{Deserialize, Serialize};
 
 use crate::error::{Error, Result};
+use crate::kernels::conv_k3::{Algorithm, winograd_work};
 use crate::qna::WINDOW;
 use crate::unet::UNet;
 
@@ -167,12 +168,27 @@ impl UNetConfig {
         3 * c * w + resblock(w) + resblock(w) + resblock(2 * w) + 3 * qna + 3 * w * c
     }
 
-    /// The part of [`Self::forward_macs_per_frame`] in kernel-3 convolutions: the products that
-    /// Winograd F(4, 3) does with half the multiplies (`kernels::conv_k3::Algorithm`).
-    pub fn k3_conv_macs_per_frame(&self) -> usize {
+    /// The kernel-3 convolutions of one forward pass: multiply-adds per frame and dilation each
+    /// (input conv, each ResBlock's two convs — the second one dilated —, output conv).
+    fn k3_convs(&self) -> [(usize, usize); 8] {
         let (c, w) = (self.in_channels, self.model_channels);
-        let resblock = |cin: usize| 3 * cin * w + 3 * w * w;
-        3 * c * w + resblock(w) + resblock(w) + resblock(2 * w) + 3 * w * c
+        let [d0, d1, d2] = self.dilations;
+        [
+            (3 * c * w, 1),
+            (3 * w * w, 1),
+            (3 * w * w, d0),
+            (3 * w * w, 1),
+            (3 * w * w, d1),
+            (3 * 2 * w * w, 1),
+            (3 * w * w, d2),
+            (3 * w * c, 1),
+        ]
+    }
+
+    /// The part of [`Self::forward_macs_per_frame`] in kernel-3 convolutions: the products that
+    /// Winograd F(4, 3) does with about half the multiplies (`kernels::conv_k3::Algorithm`).
+    pub fn k3_conv_macs_per_frame(&self) -> usize {
+        self.k3_convs().iter().map(|(macs, _)| macs).sum()
     }
 
     /// Multiply-adds of one forward pass per batch item that do not depend on the frame count:
@@ -198,15 +214,25 @@ impl UNetConfig {
         3.0 * self.forward_flops(batch, frames) - first_conv_dx
     }
 
-    /// [`Self::train_step_flops`] as the Flex path multiplies them when its kernel-3
-    /// convolutions run Winograd F(4, 3) (from 512 rows, `Algorithm::for_rows`): those
-    /// products at half their count, all else unchanged. Ignores the tiles a length that is not
-    /// a multiple of 4·dilation leaves partly empty.
+    /// [`Self::train_step_flops`] as the Flex path multiplies them: each kernel-3 convolution
+    /// for which `Algorithm::for_shape` picks Winograd F(4, 3) at its dilation counts
+    /// `winograd_work` of its products (0.5 where 4·dilation divides the length), all else as is.
     pub fn train_step_flops_winograd(&self, batch: usize, frames: usize) -> f64 {
         let rows = (batch * frames) as f64;
-        let first_conv_dx = 2.0 * rows * (3 * self.in_channels * self.model_channels) as f64;
-        let k3 = 3.0 * 2.0 * rows * self.k3_conv_macs_per_frame() as f64 - first_conv_dx;
-        self.train_step_flops(batch, frames) - 0.5 * k3
+        let saved: f64 = self
+            .k3_convs()
+            .iter()
+            .enumerate()
+            .map(|(i, &(macs, d))| {
+                if Algorithm::for_shape(batch, frames, d) != Algorithm::Winograd {
+                    return 0.0;
+                }
+                // Forward, ∂x and ∂w, except the first convolution's ∂x (its input is data).
+                let passes = if i == 0 { 2.0 } else { 3.0 };
+                passes * 2.0 * rows * macs as f64 * (1.0 - winograd_work(frames, d))
+            })
+            .sum();
+        self.train_step_flops(batch, frames) - saved
     }
 }
 
@@ -243,6 +269,21 @@ mod tests {
         // 115.36 − ½ · (3 · 2 · 8192 · 1,643,520 − 2 · 8192 · 133,632) FLOPs.
         let winograd = p.train_step_flops_winograd(64, 128);
         assert!((winograd / 1e9 - 76.0637).abs() < 1e-3, "{winograd}");
+        // The fast preset's shape (B = 11 × 96 frames, width 128, dilations 2, 5, 10): its
+        // dilated convs do 0.5, 0.521 (25 tiles for 96 frames) and 0.625 (30 tiles) of their
+        // products; per row saved = 2·66,816·½ + 3·(3·49,152·½ + 49,152·(1 − 25/48)
+        // + 98,304·½ + 49,152·(1 − 5/8) + 66,816·½) = 661,632 multiply-adds.
+        let fast = UNetConfig {
+            dilations: [2, 5, 10],
+            ..UNetConfig::paper(174).with_width(128)
+        };
+        let saved = fast.train_step_flops(11, 96) - fast.train_step_flops_winograd(11, 96);
+        assert!((saved - 2.0 * 1056.0 * 661_632.0).abs() < 1.0, "{saved}");
+        // One sampling-sized sequence stays on im2col: nothing saved.
+        assert_eq!(
+            p.train_step_flops_winograd(1, 128),
+            p.train_step_flops(1, 128)
+        );
     }
 
     #[test]

@@ -8,7 +8,6 @@ use crate::commands::device_of;
 use anyhow::{Result, bail};
 use sinmdm::model::config::UNetConfig;
 use sinmdm::model::features::{FeatureBatch, Features};
-use sinmdm::model::kernels::conv_k3::Algorithm;
 use sinmdm::model::model_file::ModelSource;
 use sinmdm::model::sampler::{Denoiser, NetworkDenoiser};
 use sinmdm::model::train::{TrainConfig, Trainer};
@@ -88,9 +87,9 @@ fn step(a: BenchStepArgs) -> Result<()> {
     let gflops = |flops: f64, ms: f64| flops / ms / 1e6;
     let gemm_rate = gflops(2.0 * (m * k * n) as f64, gemm_ms);
     let train_flops = unet.train_step_flops(a.batch, a.frames);
-    // What the CPU path multiplies: its kernel-3 convolutions run Winograd at this size.
-    let multiplied = match (a.device, Algorithm::for_rows(a.batch * a.frames)) {
-        (DeviceArg::Cpu, Algorithm::Winograd) => unet.train_step_flops_winograd(a.batch, a.frames),
+    // What the CPU path multiplies: its large kernel-3 convolutions run Winograd.
+    let multiplied = match a.device {
+        DeviceArg::Cpu => unet.train_step_flops_winograd(a.batch, a.frames),
         _ => train_flops,
     };
     let sample_flops = unet.forward_flops(1, a.frames);

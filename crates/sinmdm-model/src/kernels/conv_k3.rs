@@ -3,7 +3,7 @@
 //! PyTorch/Burn layout `[Cout, Cin, 3]` (tap k reads frame t + (k − 1)·d) and bias `[Cout]`:
 //! `y[t,o] = bias[o] + Σ_{k,i} w[o,i,k] · x[t+(k−1)·d,i]`.
 //!
-//! The Flex path has two [`Algorithm`]s, picked by size ([`Algorithm::for_rows`]):
+//! The Flex path has two [`Algorithm`]s, picked by shape ([`Algorithm::for_shape`]):
 //!
 //! **im2col.** The input is copied once into a zero-padded `[B, F+2d, Cin]` buffer. With d = 1,
 //! row t of the im2col matrix `[x[t−1] | x[t] | x[t+1]]` is then the contiguous slice starting at
@@ -39,7 +39,7 @@ pub fn conv_k3(x: Tensor<3>, weight: Tensor<3>, bias: Tensor<1>) -> Tensor<3> {
 /// If the shapes do not fit together or `d` is 0 (caller bugs).
 pub fn conv_k3_dilated(x: Tensor<3>, weight: Tensor<3>, bias: Tensor<1>, d: usize) -> Tensor<3> {
     let [b, f, _] = x.dims();
-    let algorithm = Algorithm::for_rows(b * f);
+    let algorithm = Algorithm::for_shape(b, f, d);
     conv_k3_dilated_with(x, weight, bias, d, algorithm)
 }
 
@@ -48,24 +48,41 @@ pub fn conv_k3_dilated(x: Tensor<3>, weight: Tensor<3>, bias: Tensor<1>, d: usiz
 pub enum Algorithm {
     /// im2col: one GEMM with K = 3·Cin over all B·F rows.
     Im2col,
-    /// Winograd F(4, 3) (`kernels/winograd.rs`): six GEMMs with K = Cin over B·F/4 rows each,
-    /// half the multiplies, plus transforms that read and write the input and output once more.
+    /// Winograd F(4, 3) (`kernels/winograd.rs`): six GEMMs with K = Cin over a quarter of the
+    /// rows each (more where the dilation leaves tiles part empty, [`winograd_work`]), plus
+    /// transforms that read and write the input and output once more.
     Winograd,
 }
 
 impl Algorithm {
-    /// The faster algorithm for a convolution over `rows = B·F` frames: Winograd from 512. Measured here (2-core AVX2, forward + backward, each alone): at the
-    /// paper's training shape (8,192 rows, 256 → 256) Winograd takes 0.42–0.49× im2col's forward
-    /// and 0.75–0.95× its forward + backward; at the fast preset's (1,056 rows, 128 → 128) about
-    /// 0.8×; on one 128-frame sampling sequence its forward is 1.15× slower (six GEMMs of 32
-    /// rows), hence im2col there.
-    pub fn for_rows(rows: usize) -> Self {
-        if rows >= 512 {
+    /// The faster algorithm for `batch` sequences of `frames` frames at dilation `d`: Winograd
+    /// from 512 rows (B·F) when its tiles do at most 0.75× im2col's multiplies. Why 512: a
+    /// single 128-frame sampling sequence (128 rows, 256 → 256) runs its forward 1.3× slower in
+    /// Winograd (six GEMMs of 32 rows; criterion `conv_k3/sample_b1_f128_w256`) while the fast
+    /// preset's training shape (1,056 rows, 128 → 128) runs forward + backward 0.79× as long
+    /// (`conv_k3/fast_b11_f96_w128_d2`); the threshold sits between the two measured sizes.
+    pub fn for_shape(batch: usize, frames: usize, d: usize) -> Self {
+        if batch * frames >= 512 && winograd_work(frames, d) <= 0.75 {
             Self::Winograd
         } else {
             Self::Im2col
         }
     }
+}
+
+/// Winograd's tiles for one sequence of `frames` frames at dilation `d`: blocks of 4d frames
+/// hold d tiles each (one per residue of t mod d), a short last block one per frame it has.
+pub fn winograd_tiles(frames: usize, d: usize) -> usize {
+    let block = 4 * d;
+    let full = frames / block;
+    full * d + d.min(frames % block)
+}
+
+/// Winograd's multiplies over im2col's for one sequence: `6·tiles / (3·frames)`, 0.5 when 4d
+/// divides the length, more when the last block's tiles are part empty (0.625 at 96 frames with
+/// d = 10), above 1 for a clip shorter than 2d.
+pub fn winograd_work(frames: usize, d: usize) -> f64 {
+    2.0 * winograd_tiles(frames, d) as f64 / frames.max(1) as f64
 }
 
 /// [`conv_k3_dilated`] by the given algorithm (the choice changes rounding, not the result).
@@ -355,7 +372,7 @@ mod fast {
             b, f, cin, cout, ..
         } = saved.dims;
         let tiling = saved.dims.tiling();
-        // ∂x[s] = Σ_k W_{2−k} · ∂y[s + (k − 1)·d]: the same convolution of ∂y, transposed weight.
+        // ∂x[s] = Σ_k W_{2−k}ᵀ · ∂y[s + (k − 1)·d]: the same convolution of ∂y, transposed weight.
         let x = want[0].then(|| {
             let u = winograd::weight_transform_transposed(values(&saved.w), [cout, cin]);
             let dx = winograd::convolve(values(gy), u, None, tiling, [cout, cin]).y;
@@ -529,7 +546,7 @@ mod tests {
 
     /// Lengths that leave a Winograd block short (37 = 9 tiles and a frame), a dilation longer
     /// than the clip (every tile holds one frame), one frame, and the paper's width (F(4, 3)'s
-    /// rounding grows with the sum's length: here about 3e-6 of the largest output).
+    /// rounding grows with the sum's length: here about 2.4e-6 of the largest output).
     #[test]
     fn winograd_handles_short_blocks_long_dilations_and_wide_layers() {
         for shape in [
@@ -545,11 +562,26 @@ mod tests {
 
     #[test]
     fn the_shape_picks_the_algorithm() {
-        assert_eq!(Algorithm::for_rows(64 * 128), Algorithm::Winograd);
-        assert_eq!(Algorithm::for_rows(11 * 96), Algorithm::Winograd);
-        assert_eq!(Algorithm::for_rows(512), Algorithm::Winograd);
-        assert_eq!(Algorithm::for_rows(511), Algorithm::Im2col);
-        assert_eq!(Algorithm::for_rows(128), Algorithm::Im2col);
+        assert_eq!(Algorithm::for_shape(64, 128, 1), Algorithm::Winograd);
+        assert_eq!(Algorithm::for_shape(11, 96, 10), Algorithm::Winograd);
+        assert_eq!(Algorithm::for_shape(8, 128, 20), Algorithm::Winograd);
+        assert_eq!(Algorithm::for_shape(4, 128, 1), Algorithm::Winograd);
+        assert_eq!(Algorithm::for_shape(1, 511, 1), Algorithm::Im2col);
+        assert_eq!(Algorithm::for_shape(1, 128, 1), Algorithm::Im2col);
+        // 64 sequences of 30 frames at d = 20: 20 tiles each, 1.33× im2col's multiplies.
+        assert_eq!(Algorithm::for_shape(64, 30, 20), Algorithm::Im2col);
+    }
+
+    #[test]
+    fn winograd_work_counts_part_empty_tiles() {
+        assert_eq!(winograd_tiles(128, 1), 32);
+        assert_eq!(winograd_tiles(37, 1), 10);
+        assert_eq!(winograd_tiles(96, 10), 30);
+        assert_eq!(winograd_tiles(7, 10), 7);
+        assert_eq!(winograd_work(128, 1), 0.5);
+        assert_eq!(winograd_work(96, 10), 0.625);
+        assert_eq!(winograd_work(128, 20), 0.625);
+        assert!(winograd_work(30, 20) > 1.0);
     }
 
     #[test]

@@ -1,7 +1,8 @@
 //! Winograd's minimal filtering F(4, 3) for the kernel-3 temporal convolution of
 //! [`super::conv_k3`]: four outputs of a 3-tap filter from six inputs with six multiplies
 //! instead of twelve, so the convolution's GEMMs do half the work of im2col's (K = Cin six
-//! times over a quarter of the rows, against K = 3·Cin over all of them).
+//! times over a quarter of the rows, against K = 3·Cin over all of them) where 4·dilation
+//! divides the length, a little more elsewhere (`conv_k3::winograd_work`).
 //!
 //! Channels last, `x [B, F, Cin]`, dilation `d`, `d` zero frames of padding each side:
 //! `y[t] = Σ_k W_kᵀ x[t + (k − 1)·d]` with `W_k [Cin, Cout]` (`W_k[i, o] = w[o, i, k]`).
@@ -21,8 +22,8 @@
 //! The backward pass reuses the forward algebra: `∂x` is the same convolution of `∂y` with the
 //! flipped, transposed weight (`W'_k = W_{2−k}ᵀ`); `∂W_k = Σ_l G[l, k] · Σ_tiles V_lᵀ ∂M_l` with
 //! `∂M_l = Σ_i Aᵀ[i, l] ∂y_i`, the six GEMMs again over the saved `V`. Interpolation points 0, ±1,
-//! ±2, ∞: in f32 the products stay within ~2e-6 of the exact sum relative to its largest value
-//! (im2col: ~2e-7), well inside the parity tolerances (tests in `conv_k3.rs`).
+//! ±2, ∞: in f32 the outputs stay within ~2.4e-6 of Burn's `conv1d` relative to the largest at width
+//! 256 (im2col: ~2e-7), well inside the parity tolerances (tests in `conv_k3.rs`).
 
 use burn_flex::FlexTensor;
 use rayon::prelude::*;
@@ -60,13 +61,17 @@ impl Tiling {
 
     /// Tiles per sequence: `d` per full block, one per frame of a short last block.
     fn per_sequence(&self) -> usize {
-        let blocks = self.f.div_ceil(self.block());
-        (blocks - 1) * self.d + self.d.min(self.f - (blocks - 1) * self.block())
+        super::conv_k3::winograd_tiles(self.f, self.d)
     }
 
     /// All tiles, `B ·` [`Self::per_sequence`].
     pub(crate) fn tiles(&self) -> usize {
         self.b * self.per_sequence()
+    }
+
+    /// The index of tile `r` of block `q` of sequence `seq` (the inverse of [`Self::locate`]).
+    fn index(&self, seq: usize, q: usize, r: usize) -> usize {
+        seq * self.per_sequence() + q * self.d + r
     }
 
     /// Sequence and first output frame `t0` of tile `n`.
@@ -82,6 +87,7 @@ impl Tiling {
 /// `U[l, i, o] = Σ_k G[l, k] · w[o, i, k]`, a transposed view of [`transform_rows`]'s buffer
 /// (the GEMM packs its operands either way; reading `w` in order is what matters here).
 pub(crate) fn weight_transform(w: &[f32], [cout, cin]: [usize; 2]) -> FlexTensor {
+    // `[cout, cin]` is `w`'s shape, as in the other weight transforms.
     let u = transform_rows(w, [cout, cin], false);
     view(
         &u,
@@ -155,19 +161,20 @@ fn input_transform(x: &[f32], tiling: Tiling, c: usize) -> FlexTensor {
 
 /// The six GEMMs `M_l = V_l U_l`: `[6, T, Cout]`.
 fn products(v: &FlexTensor, u: FlexTensor, tiles: usize, cin: usize) -> FlexTensor {
-    let v_planes = view(
-        v,
-        &[N, tiles, cin],
-        &[cin as isize, (N * cin) as isize, 1],
-        0,
-    );
-    contiguous(matmul(v_planes, u))
+    contiguous(matmul(planes(v, tiles, cin), u))
+}
+
+/// A per-tile buffer `[T, 6, C]` viewed as its six planes `[6, T, C]` (no copy).
+fn planes(buf: &FlexTensor, tiles: usize, c: usize) -> FlexTensor {
+    view(buf, &[N, tiles, c], &[c as isize, (N * c) as isize, 1], 0)
 }
 
 /// `y [B, F, Cout]` (plus `bias` if given) from the products `M [6, T, Cout]`: `Aᵀ M` per tile.
 fn output_transform(m: &[f32], tiling: Tiling, cout: usize, bias: Option<&[f32]>) -> Vec<f32> {
     let Tiling { f, d, .. } = tiling;
-    let (tiles, per) = (tiling.tiles(), tiling.per_sequence());
+    let tiles = tiling.tiles();
+    let zero = vec![0.0f32; cout];
+    let bias = bias.unwrap_or(&zero);
     let mut y = vec![0.0f32; tiling.b * f * cout];
     y.par_chunks_mut(f * cout)
         .enumerate()
@@ -177,32 +184,52 @@ fn output_transform(m: &[f32], tiling: Tiling, cout: usize, bias: Option<&[f32]>
                 .for_each(|(q, block)| {
                     let frames = block.len() / cout;
                     for r in 0..d.min(frames) {
-                        let n = seq * per + q * d + r;
+                        let n = tiling.index(seq, q, r);
                         let plane =
                             |l: usize| &m[(l * tiles + n) * cout..(l * tiles + n + 1) * cout];
-                        let (m0, m1, m2, m3, m4, m5) =
-                            (plane(0), plane(1), plane(2), plane(3), plane(4), plane(5));
-                        for i in 0..M {
-                            let t = r + i * d;
-                            if t >= frames {
-                                break;
-                            }
-                            let out = &mut block[t * cout..(t + 1) * cout];
-                            for j in 0..cout {
-                                let (p, s) = (m1[j] + m2[j], m1[j] - m2[j]);
-                                let (p2, s2) = (m3[j] + m4[j], m3[j] - m4[j]);
-                                out[j] = match i {
-                                    0 => m0[j] + p + p2,
-                                    1 => s + 2.0 * s2,
-                                    2 => p + 4.0 * p2,
-                                    _ => s + 8.0 * s2 + m5[j],
-                                } + bias.map_or(0.0, |b| b[j]);
-                            }
-                        }
+                        let planes: [&[f32]; N] = std::array::from_fn(plane);
+                        // The tile's output rows r, r + d, r + 2d, r + 3d of the block (fewer at
+                        // the clip's end).
+                        let mut rows = block.chunks_exact_mut(cout).skip(r).step_by(d);
+                        let outs: [Option<&mut [f32]>; M] = std::array::from_fn(|_| rows.next());
+                        write_tile(&planes, outs, bias);
                     }
                 });
         });
     y
+}
+
+/// `Aᵀ` of one tile's six product rows into its (up to) four output rows, plus the bias.
+fn write_tile(m: &[&[f32]; N], outs: [Option<&mut [f32]>; M], bias: &[f32]) {
+    let [m0, m1, m2, m3, m4, m5] = *m;
+    match outs {
+        [Some(y0), Some(y1), Some(y2), Some(y3)] => {
+            for j in 0..bias.len() {
+                let (p, s) = (m1[j] + m2[j], m1[j] - m2[j]);
+                let (p2, s2) = (m3[j] + m4[j], m3[j] - m4[j]);
+                y0[j] = m0[j] + p + p2 + bias[j];
+                y1[j] = s + 2.0 * s2 + bias[j];
+                y2[j] = p + 4.0 * p2 + bias[j];
+                y3[j] = s + 8.0 * s2 + m5[j] + bias[j];
+            }
+        }
+        partial => {
+            for (i, out) in partial.into_iter().enumerate() {
+                let Some(out) = out else { continue };
+                for (j, v) in out.iter_mut().enumerate() {
+                    let (p, s) = (m1[j] + m2[j], m1[j] - m2[j]);
+                    let (p2, s2) = (m3[j] + m4[j], m3[j] - m4[j]);
+                    *v = bias[j]
+                        + match i {
+                            0 => m0[j] + p + p2,
+                            1 => s + 2.0 * s2,
+                            2 => p + 4.0 * p2,
+                            _ => s + 8.0 * s2 + m5[j],
+                        };
+                }
+            }
+        }
+    }
 }
 
 /// `∂M [T, 6, Cout]`: `A ∂y` per tile of `gy [B, F, Cout]` (frames past the end read as zero).
@@ -273,13 +300,7 @@ pub(crate) fn weight_gradient(
         &[cout as isize, 1, (N * cout) as isize],
         0,
     );
-    let v_planes = view(
-        v,
-        &[N, tiles, cin],
-        &[cin as isize, (N * cin) as isize, 1],
-        0,
-    );
-    let du_t = contiguous(matmul(gm_t, v_planes));
+    let du_t = contiguous(matmul(gm_t, planes(v, tiles, cin)));
     let du_t = values(&du_t);
     let mut gw = vec![0.0f32; cout * cin * 3];
     gw.par_chunks_mut(cin * 3).enumerate().for_each(|(o, row)| {
