@@ -3,6 +3,14 @@
 //! (B = 64 × 128 frames, 256 → 256), the fast preset's (B = 11 × 96, 128 → 128, dilation 2) and
 //! one sampling sequence (128 frames, 256 → 256). `Algorithm::for_shape` picks between them.
 //! Each call runs inside the rayon pool, as the trainer's and the sampler's do.
+//!
+//! Run it with glibc told to keep freed memory:
+//! `GLIBC_TUNABLES=glibc.malloc.mmap_threshold=33554432:glibc.malloc.trim_threshold=1073741824
+//! cargo bench --bench main -- conv_k3`. By default glibc hands the big buffers of one call back
+//! to the OS and the next call faults them in again, which here cost more than the arithmetic
+//! (paper shape, forward: im2col 32 ms, Winograd 42 ms by default; 23 and 17 ms with the
+//! tunables). A training step allocates in a steadier pattern: the same tunables gained it only
+//! 3–5 % (`sinmdm bench step`), so the binary keeps glibc's defaults.
 
 use burn::prelude::*;
 use burn::tensor::Distribution;

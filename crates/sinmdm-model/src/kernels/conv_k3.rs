@@ -56,11 +56,13 @@ pub enum Algorithm {
 
 impl Algorithm {
     /// The faster algorithm for `batch` sequences of `frames` frames at dilation `d`: Winograd
-    /// from 512 rows (B·F) when its tiles do at most 0.75× im2col's multiplies. Why 512: a
-    /// single 128-frame sampling sequence (128 rows, 256 → 256) runs its forward 1.3× slower in
-    /// Winograd (six GEMMs of 32 rows; criterion `conv_k3/sample_b1_f128_w256`) while the fast
-    /// preset's training shape (1,056 rows, 128 → 128) runs forward + backward 0.79× as long
-    /// (`conv_k3/fast_b11_f96_w128_d2`); the threshold sits between the two measured sizes.
+    /// from 512 rows (B·F) when its tiles do at most 0.75× im2col's multiplies. Measured with
+    /// criterion (`cargo bench --bench main -- conv_k3`, glibc told to keep freed memory, see
+    /// `benches/benchmarks/conv_k3.rs`): at the paper's training shape (8,192 rows, 256 → 256)
+    /// Winograd's forward takes 0.73× im2col's and forward + backward 0.78×; at the fast
+    /// preset's (1,056 rows, 128 → 128, d = 2) forward + backward 0.56–0.79×; on one 128-frame
+    /// sampling sequence (128 rows) its forward is 1.3× slower (six GEMMs of 32 rows). The
+    /// 512 sits between the measured sizes.
     pub fn for_shape(batch: usize, frames: usize, d: usize) -> Self {
         if batch * frames >= 512 && winograd_work(frames, d) <= 0.75 {
             Self::Winograd
