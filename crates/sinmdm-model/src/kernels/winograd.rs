@@ -129,18 +129,10 @@ fn transform_taps(l: usize, taps: [f32; 3]) -> f32 {
 
 /// `V [T, 6, C]`: the input transform `Bᵀ x` of every tile of `x [B, F, C]`.
 fn input_transform(x: &[f32], tiling: Tiling, c: usize) -> FlexTensor {
-    let Tiling { f, d, .. } = tiling;
-    let zero = vec![0.0f32; c];
-    let mut v = vec![0.0f32; tiling.tiles() * N * c];
-    v.par_chunks_mut(N * c).enumerate().for_each(|(n, out)| {
-        let (seq, t0) = tiling.locate(n);
-        let row = |l: usize| -> &[f32] {
-            match (t0 + l * d).checked_sub(d).filter(|&t| t < f) {
-                Some(t) => &x[(seq * f + t) * c..(seq * f + t + 1) * c],
-                None => &zero,
-            }
-        };
-        let (x0, x1, x2, x3, x4, x5) = (row(0), row(1), row(2), row(3), row(4), row(5));
+    let d = tiling.d;
+    per_tile(x, tiling, c, |row, t0, out| {
+        let [x0, x1, x2, x3, x4, x5]: [&[f32]; N] =
+            std::array::from_fn(|l| row((t0 + l * d).checked_sub(d)));
         let (v01, rest) = out.split_at_mut(2 * c);
         let (v0, v1) = v01.split_at_mut(c);
         let (v23, v45) = rest.split_at_mut(2 * c);
@@ -155,8 +147,30 @@ fn input_transform(x: &[f32], tiling: Tiling, c: usize) -> FlexTensor {
             v4[j] = 2.0 * (a1 - a3) + a4 - a2;
             v5[j] = 4.0 * a1 - 5.0 * a3 + a5;
         }
+    })
+}
+
+/// A `[T, 6, C]` buffer filled tile by tile, in parallel, from `src [B, F, C]`: `fill` gets a
+/// reader of the tile's sequence (`row(Some(t))` is frame t, zeros past the clip or for `None`),
+/// the tile's first output frame `t0` and the tile's six rows to write.
+fn per_tile<F>(src: &[f32], tiling: Tiling, c: usize, fill: F) -> FlexTensor
+where
+    F: for<'r> Fn(&'r dyn Fn(Option<usize>) -> &'r [f32], usize, &mut [f32]) + Sync,
+{
+    let f = tiling.f;
+    let zero = vec![0.0f32; c];
+    let mut buf = vec![0.0f32; tiling.tiles() * N * c];
+    buf.par_chunks_mut(N * c).enumerate().for_each(|(n, out)| {
+        let (seq, t0) = tiling.locate(n);
+        let row = |t: Option<usize>| -> &[f32] {
+            match t.filter(|&t| t < f) {
+                Some(t) => &src[(seq * f + t) * c..(seq * f + t + 1) * c],
+                None => &zero,
+            }
+        };
+        fill(&row, t0, out);
     });
-    tensor(v, &[tiling.tiles(), N, c])
+    tensor(buf, &[tiling.tiles(), N, c])
 }
 
 /// The six GEMMs `M_l = V_l U_l`: `[6, T, Cout]`.
@@ -234,20 +248,9 @@ fn write_tile(m: &[&[f32]; N], outs: [Option<&mut [f32]>; M], bias: &[f32]) {
 
 /// `∂M [T, 6, Cout]`: `A ∂y` per tile of `gy [B, F, Cout]` (frames past the end read as zero).
 fn output_gradient_transform(gy: &[f32], tiling: Tiling, c: usize) -> FlexTensor {
-    let Tiling { f, d, .. } = tiling;
-    let zero = vec![0.0f32; c];
-    let mut g = vec![0.0f32; tiling.tiles() * N * c];
-    g.par_chunks_mut(N * c).enumerate().for_each(|(n, out)| {
-        let (seq, t0) = tiling.locate(n);
-        let row = |i: usize| -> &[f32] {
-            let t = t0 + i * d;
-            if t < f {
-                &gy[(seq * f + t) * c..(seq * f + t + 1) * c]
-            } else {
-                &zero
-            }
-        };
-        let (g0, g1, g2, g3) = (row(0), row(1), row(2), row(3));
+    let d = tiling.d;
+    per_tile(gy, tiling, c, |row, t0, out| {
+        let [g0, g1, g2, g3]: [&[f32]; M] = std::array::from_fn(|i| row(Some(t0 + i * d)));
         for j in 0..c {
             let (a0, a1, a2, a3) = (g0[j], g1[j], g2[j], g3[j]);
             let (even, odd) = (a0 + a2, a1 + a3);
@@ -259,8 +262,7 @@ fn output_gradient_transform(gy: &[f32], tiling: Tiling, c: usize) -> FlexTensor
             out[4 * c + j] = even4 - odd2;
             out[5 * c + j] = a3;
         }
-    });
-    tensor(g, &[tiling.tiles(), N, c])
+    })
 }
 
 /// A forward convolution: the output `[B, F, Cout]` and the input transform `V` (kept for ∂w).
