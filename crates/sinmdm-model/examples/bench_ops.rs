@@ -7,23 +7,8 @@ use burn::tensor::Distribution;
 use sinmdm_model::kernels::*;
 use std::time::Instant;
 
-/// Process CPU time (user + system) in ms, from /proc/self/stat (clock ticks of 10 ms).
-fn cpu_ms() -> f64 {
-    let stat = std::fs::read_to_string("/proc/self/stat").unwrap_or_default();
-    let fields: Vec<&str> = stat
-        .rsplit(')')
-        .next()
-        .unwrap_or("")
-        .split_whitespace()
-        .collect();
-    let ticks = |i: usize| {
-        fields
-            .get(i)
-            .and_then(|v| v.parse::<f64>().ok())
-            .unwrap_or(0.0)
-    };
-    (ticks(11) + ticks(12)) * 10.0
-}
+mod common;
+use common::{cpu_ms, numeric_args};
 
 fn time(name: &str, iters: usize, mut f: impl FnMut()) {
     f();
@@ -49,10 +34,7 @@ fn rnd<const D: usize>(shape: [usize; D], dev: &Device) -> Tensor<D> {
 }
 
 fn main() {
-    let args: Vec<usize> = std::env::args()
-        .skip(1)
-        .filter_map(|a| a.parse().ok())
-        .collect();
+    let args = numeric_args();
     let (b, f, c) = (
         *args.first().unwrap_or(&64),
         *args.get(1).unwrap_or(&128),

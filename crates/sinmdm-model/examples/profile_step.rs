@@ -14,23 +14,8 @@ use sinmdm_model::config::UNetConfig;
 use sinmdm_model::schedule::Schedule;
 use std::time::Instant;
 
-/// Process CPU time (user + system) in ms, from /proc/self/stat (10 ms ticks).
-fn cpu_ms() -> f64 {
-    let stat = std::fs::read_to_string("/proc/self/stat").unwrap_or_default();
-    let fields: Vec<&str> = stat
-        .rsplit(')')
-        .next()
-        .unwrap_or("")
-        .split_whitespace()
-        .collect();
-    let ticks = |i: usize| {
-        fields
-            .get(i)
-            .and_then(|v| v.parse::<f64>().ok())
-            .unwrap_or(0.0)
-    };
-    (ticks(11) + ticks(12)) * 10.0
-}
+mod common;
+use common::{cpu_ms, numeric_args};
 
 /// Accumulated (wall, cpu) ms per phase.
 #[derive(Default)]
@@ -48,10 +33,7 @@ fn timed<T>(phase: &mut Phase, f: impl FnOnce() -> T) -> T {
 }
 
 fn main() {
-    let args: Vec<usize> = std::env::args()
-        .skip(1)
-        .filter_map(|a| a.parse().ok())
-        .collect();
+    let args = numeric_args();
     let arg = |i: usize, d: usize| *args.get(i).unwrap_or(&d);
     let (b, f, c, w, iters) = (arg(0, 64), arg(1, 128), arg(2, 174), arg(3, 256), arg(4, 3));
     let dev = Device::flex().autodiff();

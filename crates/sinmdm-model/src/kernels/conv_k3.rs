@@ -143,7 +143,8 @@ mod fast {
 
     use crate::kernels::bridge::{self, Placement};
     use crate::kernels::flex_buf::{
-        column_sums, contiguous, im2col_k3, matmul, pad_time, reshape, tensor, values, view,
+        column_sums, contiguous, im2col_k3, im2col_k3_tap_minor, matmul, pad_time, reshape, tensor,
+        values, view,
     };
     use crate::kernels::winograd::{self, Tiling};
 
@@ -159,7 +160,10 @@ mod fast {
         match bridge::placement(&inputs) {
             Placement::Flex => {
                 let [x, w, b] = inputs.map(bridge::into_flex);
-                Some(bridge::from_flex(forward(x, w, b, d, algorithm).y))
+                Some(bridge::from_flex(match algorithm {
+                    Algorithm::Im2col => infer_im2col(x, w, b, d),
+                    Algorithm::Winograd => forward(x, w, b, d, algorithm).y,
+                }))
             }
             Placement::FlexAutodiff => {
                 let [x, w, b] = inputs.map(bridge::into_ad);
@@ -249,6 +253,26 @@ mod fast {
             y: tensor(out.y, &[b, f, cout]),
             saved: Saved::Winograd(WinogradSaved { dims, v: out.v, w }),
         }
+    }
+
+    /// im2col without autodiff (sampling): nothing is kept for a backward pass, so the im2col
+    /// matrix is laid out tap-minor, column `3·i + k` = `x[t + (k − 1)·d, i]`, which makes the
+    /// weight `[Cout, Cin, 3]` *as stored* the GEMM operand `[3·Cin, Cout]` (row `3·i + k` is
+    /// element `3·i + k` of each output channel's row: a strided view, no copy). Re-laying the
+    /// weight out as [`forward_im2col`] does cost a sixth of a 128-frame sampling step; this
+    /// copies the smaller input instead (B·F rows against Cout).
+    fn infer_im2col(x: FlexTensor, w: FlexTensor, bias: FlexTensor, d: usize) -> FlexTensor {
+        let (x, w, bias) = (contiguous(x), contiguous(w), contiguous(bias));
+        let [b, f, cin] = dims3(&x);
+        let cout = w.layout().shape()[0];
+        let cols = tensor(
+            im2col_k3_tap_minor(values(&x), b, f, cin, d),
+            &[b * f, 3 * cin],
+        );
+        let wmat = view(&w, &[3 * cin, cout], &[1, (3 * cin) as isize], 0);
+        let mut y = reshape(matmul(cols, wmat), &[b, f, cout]);
+        add_bias(y.storage_mut::<f32>(), values(&bias));
+        y
     }
 
     /// The inputs are contiguous (see [`forward`]).
@@ -507,7 +531,8 @@ mod tests {
             grad_of(&bias, &want),
             tol,
         );
-        // Without autodiff (the sampler's path) the forward is the same kernel.
+        // Without autodiff (the sampler's path): Winograd runs the same kernel, im2col its own
+        // layout (`infer_im2col`).
         let plain = Device::flex();
         let (xp, wp, bp) = (
             random([b, f, cin], &plain),
@@ -539,7 +564,13 @@ mod tests {
 
     #[test]
     fn both_algorithms_match_burn_conv1d_dilated() {
-        for shape in [[2, 9, 3, 4, 2], [1, 16, 8, 5, 3], [3, 5, 4, 6, 4]] {
+        // The last: a dilation longer than the clip (every tap but the centre reads padding).
+        for shape in [
+            [2, 9, 3, 4, 2],
+            [1, 16, 8, 5, 3],
+            [3, 5, 4, 6, 4],
+            [2, 7, 5, 3, 10],
+        ] {
             for algorithm in BOTH {
                 check(algorithm, shape, 1e-5);
             }
