@@ -105,11 +105,55 @@ fn is_ws(c: char) -> bool {
     c.is_ascii_whitespace() || c == '\u{0B}'
 }
 
+/// The lines of `text`: each ends at LF, CRLF or a lone CR (classic Mac OS writers). A CRLF
+/// line keeps its CR, which tokenizes as whitespace.
+fn split_lines(text: &str) -> Vec<&str> {
+    let bytes = text.as_bytes();
+    let mut lines = Vec::new();
+    let mut start = 0;
+    for (i, &b) in bytes.iter().enumerate() {
+        if b == b'\n' || (b == b'\r' && bytes.get(i + 1) != Some(&b'\n')) {
+            // ASCII bytes are char boundaries.
+            lines.push(&text[start..i]);
+            start = i + 1;
+        }
+    }
+    lines.push(&text[start..]);
+    lines
+}
+
+/// What an error quotes of the file: at most [`QUOTE_CHARS`] characters, control characters
+/// escaped, so that a binary file or a megabyte-long token gives a readable one-line message.
+fn quote(found: String) -> String {
+    const QUOTE_CHARS: usize = 60;
+    let mut out: String = found
+        .chars()
+        .take(QUOTE_CHARS)
+        .flat_map(|c| {
+            let escaped: Vec<char> = if c.is_control() {
+                c.escape_default().collect()
+            } else {
+                vec![c]
+            };
+            escaped
+        })
+        .collect();
+    if found.chars().nth(QUOTE_CHARS).is_some() {
+        out.push('…');
+    }
+    out
+}
+
+/// Deepest joint nesting accepted. Real rigs (tails, ropes, tentacles) stay in the hundreds;
+/// the parser recurses once per level, and a limit keeps a pathological file from overflowing
+/// the stack of a 2 MiB thread.
+pub const MAX_DEPTH: usize = 1024;
+
 impl<'a> Lexer<'a> {
     fn new(text: &'a str, path: &Path) -> Lexer<'a> {
         // A UTF-8 byte-order mark is not part of the first keyword.
         let text = text.strip_prefix('\u{FEFF}').unwrap_or(text);
-        let lines: Vec<&str> = text.split('\n').collect();
+        let lines = split_lines(text);
         let mut tokens = Vec::new();
         for (i, line) in lines.iter().enumerate() {
             let mut start = None;
@@ -164,7 +208,7 @@ impl<'a> Lexer<'a> {
             path: self.path.clone(),
             line,
             expected: expected.into(),
-            found: found.into(),
+            found: quote(found.into()),
         }
     }
 
@@ -242,7 +286,7 @@ pub fn parse_str(text: &str, path: &Path, opts: &ReadOptions) -> Result<(Motion,
         return Err(lx.error(root_kw.line, "'ROOT'", format!("'{}'", root_kw.text)));
     }
     let mut joints: Vec<Joint> = Vec::new();
-    parse_joint(&mut lx, root_kw, None, &mut joints)?;
+    parse_joint(&mut lx, root_kw, None, 0, &mut joints)?;
 
     let t = lx.expect_any("'MOTION'")?;
     match t.text {
@@ -401,12 +445,21 @@ fn check_scale_channels(
 }
 
 /// Parses `ROOT|JOINT name { OFFSET … CHANNELS … children }`; `kw` is the keyword already read.
+/// `depth` is the number of ancestors (0 for the root).
 fn parse_joint<'a>(
     lx: &mut Lexer<'a>,
     kw: Token<'a>,
     parent: Option<usize>,
+    depth: usize,
     joints: &mut Vec<Joint>,
 ) -> Result<()> {
+    if depth >= MAX_DEPTH {
+        return Err(lx.error(
+            kw.line,
+            format!("joints nested at most {MAX_DEPTH} deep"),
+            format!("a joint at depth {}", depth + 1),
+        ));
+    }
     let name = lx.rest_of_line(kw);
     if name.is_empty() {
         return Err(lx.error(
@@ -467,7 +520,7 @@ fn parse_joint<'a>(
                 if !have_offset {
                     return Err(lx.error(t.line, format!("OFFSET of joint '{name}'"), "'JOINT'"));
                 }
-                parse_joint(lx, t, Some(index), joints)?;
+                parse_joint(lx, t, Some(index), depth + 1, joints)?;
             }
             "End" if lx.peek().is_some_and(|n| n.text == "Site") => {
                 if !have_offset {
@@ -625,18 +678,7 @@ pub fn write_string(motion: &Motion) -> String {
 
 /// Writes a motion to a BVH file atomically: the text goes to `<path>.tmp`, which is then renamed.
 pub fn write_file(motion: &Motion, path: &Path) -> Result<()> {
-    let mut tmp = path.as_os_str().to_owned();
-    tmp.push(".tmp");
-    let tmp = PathBuf::from(tmp);
-    let io = |p: &Path| {
-        let p = p.to_path_buf();
-        move |source| Error::Io { path: p, source }
-    };
-    std::fs::write(&tmp, write_string(motion)).map_err(io(&tmp))?;
-    std::fs::rename(&tmp, path).map_err(|e| {
-        let _ = std::fs::remove_file(&tmp);
-        io(path)(e)
-    })
+    crate::atomic::write_atomic(path, write_string(motion).as_bytes())
 }
 
 #[cfg(test)]
@@ -715,6 +757,60 @@ mod tests {
         assert_eq!(m.frames.row(1)[8], 9.0);
         // No '\r' leaks into names.
         assert_eq!(m.skeleton.joint(0).name, "Hips");
+    }
+
+    #[test]
+    fn lone_cr_line_endings_read_like_lf() {
+        let lf = simple(
+            "2",
+            "0.0333333",
+            "1 2 3 10 20 30 4 5 6\n1.5 2.5 3.5 11 21 31 7 8 9\n",
+        );
+        let (want, _) = parse(&lf).unwrap();
+        let (got, w) = parse(&lf.replace('\n', "\r")).unwrap();
+        assert!(w.is_empty(), "{w:?}");
+        assert_eq!(got.skeleton.joint(0).name, "Hips");
+        assert_eq!(got.frames.row(1), want.frames.row(1));
+        // Line numbers count CR-ended lines as lines.
+        let bad = lf
+            .replace("OFFSET 0 0 0", "OFFSET 0 0 x")
+            .replace('\n', "\r");
+        let (line, _, found) = bvh_err(parse(&bad));
+        assert_eq!(
+            line,
+            bvh_err(parse(&lf.replace("OFFSET 0 0 0", "OFFSET 0 0 x"))).0
+        );
+        assert_eq!(found, "'x'");
+    }
+
+    #[test]
+    fn errors_quote_at_most_60_characters_and_escape_control_bytes() {
+        let long = "A".repeat(100_000);
+        let (_, _, found) = bvh_err(parse(&format!("{long}\n")));
+        assert_eq!(found, format!("'{}…", "A".repeat(59)));
+        let (_, _, found) = bvh_err(parse("\u{1}\u{7f}garbage"));
+        assert_eq!(found, "'\\u{1}\\u{7f}garbage'");
+    }
+
+    #[test]
+    fn nesting_deeper_than_the_limit_is_an_error_not_a_stack_overflow() {
+        let chain = |depth: usize| {
+            let mut t = String::from("HIERARCHY\nROOT J0\n{\nOFFSET 0 0 0\nCHANNELS 0\n");
+            for d in 1..depth {
+                t += &format!("JOINT J{d}\n{{\nOFFSET 0 1 0\nCHANNELS 0\n");
+            }
+            t += &"}\n".repeat(depth);
+            t + "MOTION\nFrames: 1\nFrame Time: 0.0333333\n\n"
+        };
+        let (m, _) = parse(&chain(MAX_DEPTH)).unwrap();
+        assert_eq!(m.skeleton.len(), MAX_DEPTH);
+        let (line, expected, found) = bvh_err(parse(&chain(MAX_DEPTH + 1)));
+        // The deepest joint's `JOINT` line: 5 header lines, then 4 lines per joint.
+        assert_eq!(line, 6 + 4 * (MAX_DEPTH - 1));
+        assert!(expected.contains("1024"), "{expected}");
+        assert_eq!(found, "a joint at depth 1025");
+        // Far past the limit, the parser stops at the limit: no overflow on a 2 MiB stack.
+        assert!(matches!(parse(&chain(50_000)), Err(Error::Bvh { .. })));
     }
 
     #[test]

@@ -33,7 +33,7 @@ use glam::{DQuat, DVec3};
 use gltf_json as json;
 use json::validation::{Checked::Valid, USize64};
 use std::collections::{BTreeMap, HashSet};
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 /// A non-root joint whose translation deviates from its rest offset by more than this (metres)
 /// gets a translation channel; the root always does. About f32 resolution at 1 m, far below the
@@ -692,6 +692,11 @@ fn new_animation(name: &str) -> json::Animation {
 }
 
 /// Checks a clip's shape against its skeleton.
+/// A vector in scientific notation, for messages about out-of-range values.
+fn sci(v: DVec3) -> String {
+    format!("({:e}, {:e}, {:e})", v.x, v.y, v.z)
+}
+
 fn check_clip(c: &ExportClip) -> Result<()> {
     let n = c.clip.skeleton.len();
     if c.clip.poses.is_empty() {
@@ -703,6 +708,30 @@ fn check_clip(c: &ExportClip) -> Result<()> {
             c.name, c.clip.frame_time
         )));
     }
+    // glTF stores 32-bit floats: a value past f32's range would be written as inf, or as
+    // JSON null in a node or an accessor's bounds (an invalid file).
+    let fits = |v: DVec3| v.as_vec3().is_finite();
+    let skeleton = &c.clip.skeleton;
+    let rest = fk::world_pose(skeleton, &fk::rest_pose(skeleton));
+    for (joint, &at) in skeleton.joints().iter().zip(&rest.positions) {
+        if !fits(joint.offset) || !fits(at) {
+            return Err(invalid(format!(
+                "clip '{}' joint '{}': offset {} does not fit a 32-bit float (glTF's type); \
+                 check the unit scale",
+                c.name,
+                joint.name,
+                sci(joint.offset)
+            )));
+        }
+    }
+    if !((c.clip.poses.len() as f64 * c.clip.frame_time) as f32).is_finite() {
+        return Err(invalid(format!(
+            "clip '{}': {} frames of {} s do not fit a 32-bit float",
+            c.name,
+            c.clip.poses.len(),
+            c.clip.frame_time
+        )));
+    }
     for (f, p) in c.clip.poses.iter().enumerate() {
         if p.rotations.len() != n || p.translations.len() != n {
             return Err(invalid(format!(
@@ -710,12 +739,14 @@ fn check_clip(c: &ExportClip) -> Result<()> {
                 c.name
             )));
         }
-        let finite = p.rotations.iter().all(|q| q.is_finite())
-            && p.translations.iter().all(|t| t.is_finite());
-        if !finite {
+        if let Some(j) = (0..n).find(|&j| !p.rotations[j].is_finite() || !fits(p.translations[j])) {
             return Err(invalid(format!(
-                "clip '{}' frame {f} is not finite",
-                c.name
+                "clip '{}' frame {f} joint '{}': translation {} / rotation {} is not finite in \
+                 32-bit floats (glTF's type); check the unit scale",
+                c.name,
+                skeleton.joints()[j].name,
+                sci(p.translations[j]),
+                p.rotations[j]
             )));
         }
     }
@@ -841,30 +872,12 @@ pub fn to_gltf_string(clips: &[ExportClip], opts: &ExportOptions) -> Result<Stri
 
 /// Writes a `.glb` atomically (`<path>.tmp`, then rename).
 pub fn write_glb(path: &Path, clips: &[ExportClip], opts: &ExportOptions) -> Result<()> {
-    write_atomic(path, &to_glb_bytes(clips, opts)?)
+    crate::atomic::write_atomic(path, &to_glb_bytes(clips, opts)?)
 }
 
 /// Writes a `.gltf` with an embedded buffer atomically (`<path>.tmp`, then rename).
 pub fn write_gltf(path: &Path, clips: &[ExportClip], opts: &ExportOptions) -> Result<()> {
-    write_atomic(path, to_gltf_string(clips, opts)?.as_bytes())
-}
-
-fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
-    let mut tmp = path.as_os_str().to_owned();
-    tmp.push(".tmp");
-    let tmp = PathBuf::from(tmp);
-    let io = |p: &Path| {
-        let p = p.to_path_buf();
-        move |source| Error::Io { path: p, source }
-    };
-    std::fs::write(&tmp, bytes).map_err(io(&tmp))?;
-    std::fs::rename(&tmp, path).map_err(|e| {
-        let _ = std::fs::remove_file(&tmp);
-        Error::Io {
-            path: path.to_path_buf(),
-            source: e,
-        }
-    })
+    crate::atomic::write_atomic(path, to_gltf_string(clips, opts)?.as_bytes())
 }
 
 /// Standard base64 with padding (RFC 4648).
@@ -1108,5 +1121,24 @@ mod tests {
         );
         assert!(err.unwrap_err().to_string().contains("different skeleton"));
         assert!(to_glb_bytes(&[], &ExportOptions::default()).is_err());
+    }
+
+    #[test]
+    fn values_past_f32_range_are_refused_naming_the_joint() {
+        let mut a = clip();
+        a.poses[1].translations[0] = DVec3::new(1e200, 0.0, 0.0);
+        let err = to_glb_bytes(&[export(&a, "a")], &ExportOptions::default())
+            .unwrap_err()
+            .to_string();
+        let root = &a.skeleton.joints()[0].name;
+        assert!(err.contains(&format!("frame 1 joint '{root}'")), "{err}");
+        let mut b = clip();
+        let mut joints = b.skeleton.joints().to_vec();
+        joints[1].offset = DVec3::new(0.0, 1e300, 0.0);
+        b.skeleton = Skeleton::new(joints).unwrap();
+        let err = to_glb_bytes(&[export(&b, "b")], &ExportOptions::default())
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("32-bit float"), "{err}");
     }
 }

@@ -4,6 +4,7 @@
 //! the model is [`representation`], which turns a clip into a `[frames, channels]` matrix and
 //! back.
 
+pub mod atomic;
 pub mod bvh;
 pub mod contacts;
 pub mod error;

@@ -474,26 +474,14 @@ pub fn render_sheet(clips: &[&Clip], n: usize, opts: &RenderOptions) -> Result<I
     Ok(Image { pixmap: canvas })
 }
 
-/// Writes bytes atomically (`<path>.tmp`, then rename).
-fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
-    let io = |source| Error::Io {
-        path: path.to_path_buf(),
-        source,
-    };
-    let mut tmp = path.as_os_str().to_owned();
-    tmp.push(".tmp");
-    std::fs::write(&tmp, bytes).map_err(io)?;
-    std::fs::rename(&tmp, path).map_err(io)
-}
-
 /// Renders the clips as a GIF file.
 pub fn write_gif(path: &Path, clips: &[&Clip], opts: &RenderOptions) -> Result<()> {
-    write_atomic(path, &render_gif(clips, opts)?)
+    crate::atomic::write_atomic(path, &render_gif(clips, opts)?)
 }
 
 /// Renders a contact sheet of `n` frames as a PNG file.
 pub fn write_sheet(path: &Path, clips: &[&Clip], n: usize, opts: &RenderOptions) -> Result<()> {
-    write_atomic(path, &render_sheet(clips, n, opts)?.to_png()?)
+    crate::atomic::write_atomic(path, &render_sheet(clips, n, opts)?.to_png()?)
 }
 
 #[cfg(test)]

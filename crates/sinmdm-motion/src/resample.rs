@@ -56,6 +56,10 @@ pub fn nominal_fps(frame_time: f64) -> f64 {
     }
 }
 
+/// Most frames [`resample`] makes: 9¼ hours at 30 fps. More means a wrong frame time (a clip
+/// whose `Frame Time` reads 1e9 s would become billions of frames) or a wrong target rate.
+pub const MAX_FRAMES: usize = 1_000_000;
+
 /// Resamples `clip` to `target_fps` (see the module header for the rules).
 pub fn resample(clip: &Clip, target_fps: f64) -> Result<(Clip, ResampleReport)> {
     if !(target_fps.is_finite() && target_fps > 0.0) {
@@ -74,6 +78,23 @@ pub fn resample(clip: &Clip, target_fps: f64) -> Result<(Clip, ResampleReport)> 
     let n = clip.frame_count();
     let ratio = source_fps / target_fps;
     let k = ratio.round();
+    // The interpolated length, before anything is allocated (decimation only shortens).
+    let count = if n == 0 {
+        0.0
+    } else {
+        ((n - 1) as f64 / ratio + 1e-9).floor() + 1.0
+    };
+    if count > MAX_FRAMES as f64 {
+        return Err(Error::Invalid {
+            field: "fps".into(),
+            message: format!(
+                "resampling {n} frames from {source_fps} fps (frame time {} s) to {target_fps} fps \
+                 would make {count:.0} frames, more than {MAX_FRAMES}; check the frame time or \
+                 the target rate",
+                clip.frame_time
+            ),
+        });
+    }
     let (out, method) = if k >= 1.0 && (ratio - k).abs() < 1e-6 {
         let factor = k as usize;
         (decimate(clip, factor), ResampleMethod::Decimate { factor })
@@ -220,6 +241,17 @@ mod tests {
         let xs: Vec<f64> = out.poses.iter().map(|p| p.translations[0].x).collect();
         assert_eq!(xs, vec![0.0, 4.0, 8.0]);
         assert!((out.frame_time - 4.0 * 0.0083333).abs() < 1e-15);
+    }
+
+    #[test]
+    fn a_huge_frame_time_is_refused_before_allocating() {
+        // 30 frames of 1e9 s at 30 fps would be 8.7e11 frames.
+        let err = resample(&ramp(30, 1e9), 30.0).unwrap_err().to_string();
+        assert!(err.contains("more than 1000000"), "{err}");
+        assert!(err.contains("frame time 1000000000 s"), "{err}");
+        // 100 s frames: 87,001 frames, inside the limit.
+        let (out, _) = resample(&ramp(30, 100.0), 30.0).unwrap();
+        assert_eq!(out.frame_count(), 87_001);
     }
 
     #[test]

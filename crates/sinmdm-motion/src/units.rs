@@ -700,7 +700,7 @@ pub fn to_clip(motion: &Motion, opts: &ConvertOptions) -> Result<(Clip, Conversi
     let (trimmed, trim_reason) = decide_trim(motion, mode, opts.trim_start)?;
     if trimmed > 0 && opts.trim_start == TrimStart::Auto {
         warnings.push(Warning::general(format!(
-            "{trim_reason} (override with trim_start)"
+            "{trim_reason} (keep it with trim_start = none; on the command line, --trim-start none)"
         )));
     }
 

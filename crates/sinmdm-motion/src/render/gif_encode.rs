@@ -10,6 +10,8 @@ use std::collections::HashMap;
 
 /// Palette index left transparent in delta frames.
 const TRANSPARENT: u8 = 255;
+/// The longest frame time a GIF shows as one frame: 65,535 centiseconds.
+pub const MAX_FRAME_TIME: f64 = 655.35;
 /// Blend levels between each paper and ink colour (exclusive of both ends).
 const LEVELS: usize = 7;
 
@@ -121,6 +123,13 @@ impl GifEncoder {
         if !(frame_time.is_finite() && frame_time > 0.0) {
             return Err(invalid(format!(
                 "frame time {frame_time} is not a positive number"
+            )));
+        }
+        // One GIF frame shows for at most 655.35 s; longer frames would be split into ever
+        // more copies (a frame time of 1e9 s, billions).
+        if frame_time > MAX_FRAME_TIME {
+            return Err(invalid(format!(
+                "frame time {frame_time} s is longer than a GIF frame can show ({MAX_FRAME_TIME} s)"
             )));
         }
         let quantizer = Quantizer::new();
@@ -294,6 +303,16 @@ mod tests {
         assert!(d.iter().all(|&v| v == 3 || v == 4), "{d:?}");
         let total: u32 = (0..240).map(|k| GifEncoder::delay_cs(1.0 / 24.0, k)).sum();
         assert_eq!(total, 1000);
+    }
+
+    #[test]
+    fn frame_times_past_one_gif_delay_are_refused() {
+        assert!(GifEncoder::new(8, 8, MAX_FRAME_TIME).is_ok());
+        let err = GifEncoder::new(8, 8, 1e9)
+            .err()
+            .expect("refused")
+            .to_string();
+        assert!(err.contains("655.35"), "{err}");
     }
 
     #[test]
