@@ -42,8 +42,8 @@ pub enum Error {
     /// An invalid network configuration or device choice.
     #[error("invalid configuration: {0}")]
     Config(String),
-    /// An I/O error on a named file.
-    #[error("{path}: {source}")]
+    /// An I/O error on a named file (the cause follows in error chains).
+    #[error("{path}")]
     Io {
         /// The file being read or written.
         path: PathBuf,

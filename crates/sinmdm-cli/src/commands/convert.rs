@@ -82,10 +82,11 @@ pub fn run(args: ConvertArgs) -> Result<()> {
                 ..ExportOptions::default()
             };
             if format == Format::Glb {
-                gltf::write_glb(&args.output, &clips, &opts)?;
+                gltf::write_glb(&args.output, &clips, &opts)
             } else {
-                gltf::write_gltf(&args.output, &clips, &opts)?;
+                gltf::write_gltf(&args.output, &clips, &opts)
             }
+            .with_context(|| format!("converting {}", args.input.display()))?;
         }
     }
     eprintln!(

@@ -35,17 +35,16 @@ pub fn sampler_of(kind: SamplerArg, steps: Option<usize>) -> Result<SamplerKind>
     })
 }
 
-/// `out.bvh` → `out_03.bvh` for member `i` of a set.
+/// `out.bvh` → `out_03.bvh` for member `i` of a set (`out` → `out_03`).
 pub fn numbered(path: &Path, i: usize) -> PathBuf {
     let stem = path
         .file_stem()
         .map(|s| s.to_string_lossy().into_owned())
         .unwrap_or_default();
-    let ext = path
-        .extension()
-        .map(|s| s.to_string_lossy().into_owned())
-        .unwrap_or_default();
-    path.with_file_name(format!("{stem}_{i:02}.{ext}"))
+    match path.extension() {
+        Some(ext) => path.with_file_name(format!("{stem}_{i:02}.{}", ext.to_string_lossy())),
+        None => path.with_file_name(format!("{stem}_{i:02}")),
+    }
 }
 
 /// Writes clips as BVH files (numbered when several) or one glTF scene; returns the paths.
@@ -185,4 +184,21 @@ pub fn run(args: GenerateArgs) -> Result<()> {
             .join(", ")
     );
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn numbered_keeps_the_extension_or_adds_none() {
+        assert_eq!(
+            numbered(Path::new("out/walk.bvh"), 3),
+            Path::new("out/walk_03.bvh")
+        );
+        assert_eq!(
+            numbered(Path::new("out/walk"), 12),
+            Path::new("out/walk_12")
+        );
+    }
 }

@@ -110,12 +110,13 @@ pub fn run(args: RenderArgs) -> Result<()> {
     {
         std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
     }
+    let rendering = || format!("rendering {}", args.input.display());
     match ext.as_str() {
         "gif" => {
             if args.frames.is_some() {
                 bail!("--frames makes a contact sheet; write it to a .png");
             }
-            render::write_gif(&args.output, &refs, &opts)?;
+            render::write_gif(&args.output, &refs, &opts).with_context(rendering)?;
         }
         "png" => {
             if args.fps.is_some() {
@@ -126,7 +127,8 @@ pub fn run(args: RenderArgs) -> Result<()> {
                 &refs,
                 args.frames.unwrap_or(DEFAULT_SHEET_FRAMES),
                 &opts,
-            )?;
+            )
+            .with_context(rendering)?;
         }
         _ => bail!(
             "{}: expected a .gif (animation) or .png (contact sheet) output",
