@@ -570,9 +570,15 @@ pub fn read_file(path: &Path, opts: &ReadOptions) -> Result<(Motion, Vec<Warning
         path: path.to_path_buf(),
         source,
     })?;
-    // Latin-1 names occur in the wild; decode lossily rather than refuse the file.
-    let text = String::from_utf8_lossy(&bytes);
-    parse_str(&text, path, opts)
+    parse_str(&decode(bytes), path, opts)
+}
+
+/// The file's text: UTF-8 when it is valid UTF-8, else Latin-1 (ISO 8859-1), byte for byte.
+/// Latin-1 names occur in the wild (`Sp\xe9ine`); reading them as Latin-1 keeps every name
+/// distinct and exact, where replacing bad bytes with U+FFFD would merge `\xe9` and `\xe8`.
+fn decode(bytes: Vec<u8>) -> String {
+    String::from_utf8(bytes)
+        .unwrap_or_else(|e| e.into_bytes().into_iter().map(char::from).collect())
 }
 
 /// A channel value with 6 fixed decimals; negative zero prints as `0.000000`.
@@ -781,6 +787,31 @@ mod tests {
             bvh_err(parse(&lf.replace("OFFSET 0 0 0", "OFFSET 0 0 x"))).0
         );
         assert_eq!(found, "'x'");
+    }
+
+    #[test]
+    fn latin1_names_are_read_exactly_and_stay_distinct() {
+        let text = simple("1", "0.0333333", "1 2 3 10 20 30 4 5 6\n");
+        let latin1 = |name: &[u8]| -> Vec<u8> {
+            let mut bytes = text.replace("Spine", "@").into_bytes();
+            let at = bytes.iter().position(|&b| b == b'@').unwrap();
+            bytes.splice(at..=at, name.iter().copied());
+            bytes
+        };
+        let a = parse_str(
+            &decode(latin1(b"Sp\xe9ine")),
+            Path::new(P),
+            &ReadOptions::default(),
+        );
+        let b = parse_str(
+            &decode(latin1(b"Sp\xe8ine")),
+            Path::new(P),
+            &ReadOptions::default(),
+        );
+        assert_eq!(a.unwrap().0.skeleton.joint(1).name, "Spéine");
+        assert_eq!(b.unwrap().0.skeleton.joint(1).name, "Spèine");
+        // Valid UTF-8 is read as UTF-8.
+        assert_eq!(decode("Spéine".as_bytes().to_vec()), "Spéine");
     }
 
     #[test]
