@@ -143,9 +143,10 @@ mod fast {
 
     use crate::kernels::bridge::{self, Placement};
     use crate::kernels::flex_buf::{
-        column_sums, contiguous, im2col_k3, im2col_k3_tap_minor, matmul, pad_time, reshape, tensor,
-        values, view,
+        column_sums, contiguous, im2col_k3, im2col_k3_tap_minor, pad_time, reshape, tensor, values,
+        view,
     };
+    use crate::kernels::gemm::matmul;
     use crate::kernels::winograd::{self, Tiling};
 
     /// The fast path, or None if the tensors are not all on Flex.

@@ -1,5 +1,5 @@
 //! Small helpers on Flex f32 buffers: contiguous access, building tensors and strided views,
-//! zero-padded copies along time, and the Flex GEMM. All buffers are row-major f32.
+//! zero-padded copies along time, and Flex's GEMM. All buffers are row-major f32.
 
 use burn::tensor::{Bytes, DType, Shape};
 use burn_backend::ops::FloatTensorOps;
@@ -45,8 +45,10 @@ pub(crate) fn view(
     ))
 }
 
-/// Flex's GEMM (`gemm` crate, strided operands, batched with broadcasting).
-pub(crate) fn matmul(lhs: FlexTensor, rhs: FlexTensor) -> FlexTensor {
+/// Flex's own matmul (`gemm` crate, strided operands, batched with broadcasting): the fallback
+/// and the oracle of [`super::gemm::matmul`], which the kernels call instead (it allocates the
+/// output once, see there).
+pub(crate) fn flex_matmul(lhs: FlexTensor, rhs: FlexTensor) -> FlexTensor {
     Flex::float_matmul(lhs, rhs)
 }
 

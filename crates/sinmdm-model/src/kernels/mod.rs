@@ -12,6 +12,8 @@ mod bridge;
 mod fast_math;
 #[cfg(feature = "flex")]
 mod flex_buf;
+#[cfg(feature = "flex")]
+mod gemm;
 #[cfg(all(test, feature = "flex"))]
 mod test_util;
 #[cfg(feature = "flex")]

@@ -28,7 +28,8 @@
 use burn_flex::FlexTensor;
 use rayon::prelude::*;
 
-use crate::kernels::flex_buf::{contiguous, matmul, tensor, values, view};
+use crate::kernels::flex_buf::{contiguous, tensor, values, view};
+use crate::kernels::gemm::matmul;
 
 /// Outputs per tile (the 4 of F(4, 3)).
 const M: usize = 4;

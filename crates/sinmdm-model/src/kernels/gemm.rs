@@ -1,0 +1,235 @@
+//! Matrix products of Flex f32 tensors (strided views welcome) straight through the `gemm`
+//! crate, the GEMM that Flex itself runs, into an output buffer allocated here.
+//!
+//! Why not `Flex::float_matmul`: it allocates every output twice, a zeroed `Vec<u8>` and then a
+//! 16-byte-aligned copy of it (`FlexTensor::empty` → cubecl's `Bytes::from_bytes_vec`), and
+//! both the zeroing and the copy run on the calling thread, the one that runs the autodiff
+//! graph. At the paper's training shape that was 11 % of a step's CPU samples, page faults
+//! included (`perf record` of `profile_step`), all of it serial. Here the output is written
+//! once, by the GEMM's own worker threads, which also take its first-touch page faults.
+//!
+//! `gemm::gemm` takes raw pointers and strides, hence the one `unsafe` block of the crate: every
+//! element either operand view addresses is checked to lie inside its storage first, and the
+//! output is only marked initialised after the GEMM has written all of it (`read_dst = false`,
+//! K ≥ 1).
+
+#![allow(unsafe_code)]
+
+use burn_flex::FlexTensor;
+use gemm::Parallelism;
+use rayon::prelude::*;
+use std::mem::MaybeUninit;
+
+use crate::kernels::flex_buf::tensor;
+
+/// Below this many multiply-adds one product runs on one thread (Flex's threshold).
+const PARALLEL_MACS: usize = 192 * 192 * 192;
+/// From this many multiply-adds in all, a batch of products runs one product per task.
+const BATCH_PARALLEL_MACS: usize = 128 * 128 * 128;
+
+/// One operand: a batch of `[rows, cols]` matrices at element strides, inside `data`.
+struct Operand<'a> {
+    data: &'a [f32],
+    offset: usize,
+    /// Batch stride (0: the same matrix for every product).
+    batch: usize,
+    rows: usize,
+    cols: usize,
+    row_stride: usize,
+    col_stride: usize,
+}
+
+impl<'a> Operand<'a> {
+    /// `t` as a batch of matrices: rank 2 is one matrix (batch stride 0), rank 3 a batch. None
+    /// for other ranks or negative strides (left to Flex).
+    fn of(t: &'a FlexTensor) -> Option<(Operand<'a>, usize)> {
+        let layout = t.layout();
+        let shape = layout.shape();
+        let strides: Vec<usize> = layout
+            .strides()
+            .iter()
+            .map(|&s| usize::try_from(s).ok())
+            .collect::<Option<_>>()?;
+        let (count, batch, dims) = match shape.num_dims() {
+            2 => (1, 0, [0, 1]),
+            3 => (shape[0], strides[0], [1, 2]),
+            _ => return None,
+        };
+        let op = Operand {
+            data: t.storage::<f32>(),
+            offset: layout.start_offset(),
+            batch,
+            rows: shape[dims[0]],
+            cols: shape[dims[1]],
+            row_stride: strides[dims[0]],
+            col_stride: strides[dims[1]],
+        };
+        Some((op, count))
+    }
+
+    /// Whether every element of `count` matrices lies inside the storage.
+    fn fits(&self, count: usize) -> bool {
+        if count == 0 || self.rows == 0 || self.cols == 0 {
+            return true;
+        }
+        let last = (count - 1) * self.batch
+            + (self.rows - 1) * self.row_stride
+            + (self.cols - 1) * self.col_stride;
+        self.offset
+            .checked_add(last)
+            .is_some_and(|end| end < self.data.len())
+    }
+
+    /// Pointer to matrix `i` (which [`Self::fits`] has checked).
+    fn matrix(&self, i: usize) -> *const f32 {
+        self.data[self.offset + i * self.batch..].as_ptr()
+    }
+}
+
+/// `lhs · rhs`: `[M, K] × [K, N]`, `[B, M, K] × [B, K, N]`, or one side rank 2 and shared by
+/// the batch; any non-negative strides. Returns a contiguous `[M, N]` or `[B, M, N]`.
+///
+/// # Panics
+/// If the inner or batch dimensions differ (caller bugs).
+pub(crate) fn matmul(lhs: FlexTensor, rhs: FlexTensor) -> FlexTensor {
+    let (Some((a, na)), Some((b, nb))) = (Operand::of(&lhs), Operand::of(&rhs)) else {
+        return crate::kernels::flex_buf::flex_matmul(lhs, rhs);
+    };
+    let ranks = (
+        lhs.layout().shape().num_dims(),
+        rhs.layout().shape().num_dims(),
+    );
+    let batch = na.max(nb);
+    assert!(
+        a.cols == b.rows && (na == nb || na == 1 || nb == 1),
+        "matmul: {:?} × {:?}",
+        lhs.layout().shape(),
+        rhs.layout().shape()
+    );
+    let (m, k, n) = (a.rows, a.cols, b.cols);
+    let shape: Vec<usize> = if ranks == (2, 2) {
+        vec![m, n]
+    } else {
+        vec![batch, m, n]
+    };
+    if k == 0 || m * n * batch == 0 {
+        return tensor(vec![0.0; batch * m * n], &shape);
+    }
+    assert!(
+        a.fits(na) && b.fits(nb),
+        "matmul: a view reaches past its storage"
+    );
+    let mut out: Vec<f32> = Vec::with_capacity(batch * m * n);
+    let product = |i: usize, dst: &mut [MaybeUninit<f32>], parallelism: Parallelism| {
+        debug_assert_eq!(dst.len(), m * n);
+        // SAFETY: both views were checked to address only elements inside their storage, `dst`
+        // holds exactly the m × n row-major output, and with `read_dst = false` the GEMM only
+        // writes it.
+        unsafe {
+            gemm::gemm(
+                m,
+                n,
+                k,
+                dst.as_mut_ptr().cast::<f32>(),
+                1,
+                n as isize,
+                false,
+                a.matrix(if na == 1 { 0 } else { i }),
+                a.col_stride as isize,
+                a.row_stride as isize,
+                b.matrix(if nb == 1 { 0 } else { i }),
+                b.col_stride as isize,
+                b.row_stride as isize,
+                0.0,
+                1.0,
+                false,
+                false,
+                false,
+                parallelism,
+            );
+        }
+    };
+    let macs = m * n * k;
+    let spare = &mut out.spare_capacity_mut()[..batch * m * n];
+    if batch > 1 && macs * batch >= BATCH_PARALLEL_MACS {
+        spare
+            .par_chunks_mut(m * n)
+            .enumerate()
+            .for_each(|(i, dst)| product(i, dst, Parallelism::None));
+    } else {
+        let parallelism = if macs >= PARALLEL_MACS {
+            Parallelism::Rayon(0)
+        } else {
+            Parallelism::None
+        };
+        for (i, dst) in spare.chunks_mut(m * n).enumerate() {
+            product(i, dst, parallelism);
+        }
+    }
+    // SAFETY: every product wrote its whole m × n block (K ≥ 1, `read_dst = false`).
+    unsafe { out.set_len(batch * m * n) };
+    tensor(out, &shape)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::kernels::flex_buf::{flex_matmul, values, view};
+
+    fn dense(rows: usize, cols: usize, seed: f32) -> FlexTensor {
+        let v: Vec<f32> = (0..rows * cols)
+            .map(|i| ((i as f32 + seed) * 0.37).sin())
+            .collect();
+        tensor(v, &[rows, cols])
+    }
+
+    fn close(got: &FlexTensor, want: &FlexTensor) {
+        assert_eq!(got.layout().shape(), want.layout().shape());
+        let want = crate::kernels::flex_buf::contiguous(want.clone());
+        let (g, w) = (values(got), values(&want));
+        let worst = g
+            .iter()
+            .zip(w)
+            .map(|(a, b)| (a - b).abs())
+            .fold(0.0, f32::max);
+        assert!(worst < 1e-4, "max error {worst}");
+    }
+
+    /// Against Flex's own matmul: dense, transposed and overlapping views, batched and
+    /// broadcast, large enough to take both parallel paths, and a K of 0.
+    #[test]
+    fn matches_flex_matmul_on_strided_batched_and_broadcast_operands() {
+        let a = dense(37, 19, 0.0);
+        let b = dense(19, 23, 1.0);
+        close(
+            &matmul(a.clone(), b.clone()),
+            &flex_matmul(a.clone(), b.clone()),
+        );
+        // Transposed views of both.
+        let at = view(&dense(19, 37, 2.0), &[37, 19], &[1, 37], 0);
+        let bt = view(&dense(23, 19, 3.0), &[19, 23], &[1, 19], 0);
+        close(&matmul(at.clone(), bt.clone()), &flex_matmul(at, bt));
+        // Overlapping rows (the im2col trick): [10, 12] rows 4 apart in a 48-element buffer.
+        let buf = dense(1, 48, 4.0);
+        let im2col = view(&buf, &[10, 12], &[4, 1], 0);
+        let w = dense(12, 5, 5.0);
+        close(&matmul(im2col.clone(), w.clone()), &flex_matmul(im2col, w));
+        // Batched [6, T, C] planes of a [T, 6, C] buffer, times [6, C, N].
+        let (t, c, n) = (300, 64, 48);
+        let planes = view(
+            &dense(t, 6 * c, 6.0),
+            &[6, t, c],
+            &[c as isize, (6 * c) as isize, 1],
+            0,
+        );
+        let u = tensor(values(&dense(6 * c, n, 7.0)).to_vec(), &[6, c, n]);
+        close(&matmul(planes.clone(), u.clone()), &flex_matmul(planes, u));
+        // A rank-3 batch times one shared matrix, large enough for a multi-threaded product.
+        let x = tensor(values(&dense(2 * 256, 256, 8.0)).to_vec(), &[2, 256, 256]);
+        let w = dense(256, 200, 9.0);
+        close(&matmul(x.clone(), w.clone()), &flex_matmul(x, w));
+        // K = 0: zeros.
+        let e = matmul(tensor(vec![], &[3, 0]), tensor(vec![], &[0, 4]));
+        assert_eq!(values(&e), &[0.0; 12]);
+    }
+}
