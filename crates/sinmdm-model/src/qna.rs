@@ -45,6 +45,11 @@ pub struct QnA {
     pub(crate) num_heads: usize,
     /// Channels per head d.
     pub(crate) head_dim: usize,
+    /// Inference only, set by [`Self::prepared_for_inference`]: the fused value-and-score
+    /// projection `[C, C + H]` and its bias `[1, C + H]` ([`Self::fused_projection`]), computed
+    /// once instead of at every forward. Not a parameter: a network that trains never has it.
+    #[module(skip)]
+    pub(crate) fused: Option<(Tensor<2>, Tensor<2>)>,
 }
 
 impl QnA {
@@ -63,7 +68,15 @@ impl QnA {
             to_out: torch_conv(c, c, 1, device),
             num_heads,
             head_dim,
+            fused: None,
         }
+    }
+
+    /// This layer with [`Self::fused_projection`] computed once and kept, for a network that
+    /// only samples (its parameters must not change afterwards).
+    pub(crate) fn prepared_for_inference(mut self) -> Self {
+        self.fused = Some(self.fused_projection());
+        self
     }
 
     /// The key-score projection with the query folded in: `M [C, H]` and bias `[H]`, so that
@@ -84,14 +97,26 @@ impl QnA {
         (m, bias)
     }
 
+    /// The values and the key scores as one projection: `[W_vᵀ | Wk·q̂]` `[C, C + H]` and its
+    /// bias `[1, C + H]`.
+    fn fused_projection(&self) -> (Tensor<2>, Tensor<2>) {
+        let c = self.num_heads * self.head_dim;
+        let (m, score_bias) = self.score_projection();
+        let w = Tensor::cat(vec![conv1_matrix(&self.to_v), m], 1);
+        let bias =
+            Tensor::cat(vec![bias_of(&self.to_v), score_bias], 0).reshape([1, c + self.num_heads]);
+        (w, bias)
+    }
+
     /// `QnA(u)`: `u [B, F, C]` (already GroupNorm'd) → `[B, F, C]`.
     pub fn forward(&self, u: Tensor<3>) -> Tensor<3> {
         let [b, f, c] = u.dims();
         let h = self.num_heads;
-        let (m, score_bias) = self.score_projection();
+        let (w, bias) = match &self.fused {
+            Some(fused) => fused.clone(),
+            None => self.fused_projection(),
+        };
         // Values and key scores in one GEMM: [B·F, C] × [C, C + H].
-        let w = Tensor::cat(vec![conv1_matrix(&self.to_v), m], 1);
-        let bias = Tensor::cat(vec![bias_of(&self.to_v), score_bias], 0).reshape([1, c + h]);
         let vs = (u.reshape([b * f, c]).matmul(w) + bias).reshape([b, f, c + h]);
         conv1(&self.to_out, window_attention(vs, self.rpe.val(), h))
     }
@@ -114,6 +139,12 @@ impl QnaBlock {
             norm: group_norm(groups, num_heads * head_dim, device),
             attention: QnA::new(num_heads, head_dim, device),
         }
+    }
+
+    /// This block with its QnA layer prepared for sampling ([`QnA::prepared_for_inference`]).
+    pub(crate) fn prepared_for_inference(mut self) -> Self {
+        self.attention = self.attention.prepared_for_inference();
+        self
     }
 
     /// The attention term alone, `QnA(GN(h))` (the reference's `in1_qna_core`), `[B, F, C]`.

@@ -116,6 +116,31 @@ impl UNet {
         self
     }
 
+    /// The same network with its kernel-3 convolution weights stored in
+    /// [`inference_layout`](crate::kernels::conv_k3::inference_layout), which the CPU sampling
+    /// path reads as its GEMM operand in place instead of re-laying every weight out at every
+    /// step, and with each QnA layer's fused projection computed once
+    /// ([`QnA::prepared_for_inference`](crate::qna::QnA)). Outputs and the saved form are
+    /// unchanged. Only for a network that samples and never trains again (`NetworkDenoiser`
+    /// makes one): the QnA projections are a cache of the parameters, not parameters.
+    pub fn prepared_for_inference(mut self) -> Self {
+        use crate::kernels::conv_k3::inference_layout;
+        let prepare = |mut conv: Conv1d| {
+            conv.weight = conv.weight.map(inference_layout);
+            conv
+        };
+        self.input_conv = prepare(self.input_conv);
+        self.out_conv = prepare(self.out_conv);
+        for block in [&mut self.in1_res, &mut self.out0_res, &mut self.out1_res] {
+            block.in_conv = prepare(block.in_conv.clone());
+            block.out_conv = prepare(block.out_conv.clone());
+        }
+        self.in1_attn = self.in1_attn.prepared_for_inference();
+        self.out0_attn = self.out0_attn.prepared_for_inference();
+        self.out1_attn = self.out1_attn.prepared_for_inference();
+        self
+    }
+
     /// The configuration this network was built with.
     pub fn config(&self) -> &UNetConfig {
         &self.config
@@ -246,6 +271,47 @@ mod tests {
         let mut lazy = Lazy(0, 0);
         net.visit(&mut lazy);
         assert_eq!((lazy.0, lazy.1), (72, 0));
+    }
+
+    /// The prepared network (weights re-laid, QnA projections cached) computes the same
+    /// function, on the im2col path (80 rows) and on Winograd's (512).
+    #[test]
+    fn preparing_for_inference_keeps_the_output() {
+        struct Randomize;
+        impl burn::module::ModuleMapper for Randomize {
+            fn map_float<const D: usize>(&mut self, p: Param<Tensor<D>>) -> Param<Tensor<D>> {
+                p.map(|t| Tensor::random(t.dims(), Distribution::Normal(0.0, 0.2), &t.device()))
+            }
+        }
+        let dev = Device::flex();
+        let net = UNetConfig::paper(12)
+            .with_width(64)
+            .init(&dev)
+            .unwrap()
+            .map(&mut Randomize);
+        let prepared = net.clone().prepared_for_inference();
+        for (batch, frames) in [(2, 40), (8, 64)] {
+            let x = Tensor::<3>::random([batch, 12, frames], Distribution::Normal(0.0, 1.0), &dev);
+            let t =
+                Tensor::<1, Int>::from_data(TensorData::new(vec![500i64; batch], [batch]), &dev);
+            let want = net
+                .forward(x.clone(), t.clone())
+                .into_data()
+                .try_into_vec::<f32>()
+                .unwrap();
+            let got = prepared
+                .forward(x, t)
+                .into_data()
+                .try_into_vec::<f32>()
+                .unwrap();
+            let scale = want.iter().fold(0f32, |m, v| m.max(v.abs()));
+            let err = want
+                .iter()
+                .zip(&got)
+                .fold(0f32, |m, (a, b)| m.max((a - b).abs()));
+            assert!(scale > 0.1, "outputs too small to compare: {scale}");
+            assert!(err <= 1e-5 * scale, "B{batch} F{frames}: {err} vs {scale}");
+        }
     }
 
     #[test]

@@ -114,6 +114,17 @@ pub fn conv_k3_dilated_with(
     conv_k3_dilated_reference(x, weight, bias, d)
 }
 
+/// `weight [Cout, Cin, 3]` with the same values, stored as a contiguous `[3, Cin, Cout]` buffer
+/// seen through a transposed view: for the Flex path without autodiff (sampling), that buffer
+/// is im2col's GEMM operand as it lies, so a network prepared once this way
+/// (`UNet::prepared_for_inference`) skips a re-layout per convolution and step. Every other
+/// consumer sees an ordinary `[Cout, Cin, 3]` tensor (the training path copies it back).
+pub fn inference_layout(weight: Tensor<3>) -> Tensor<3> {
+    let device = weight.device();
+    let k_major = Tensor::<3>::from_data(weight.permute([2, 1, 0]).into_data(), &device);
+    k_major.permute([2, 1, 0])
+}
+
 /// The same convolution with Burn's generic `conv1d` (channels first inside); the fallback for
 /// other backends and the oracle of the tests.
 pub fn conv_k3_reference(x: Tensor<3>, weight: Tensor<3>, bias: Tensor<1>) -> Tensor<3> {
@@ -256,32 +267,60 @@ mod fast {
         }
     }
 
-    /// im2col without autodiff (sampling): nothing is kept for a backward pass, so the im2col
-    /// matrix is laid out tap-minor, column `3·i + k` = `x[t + (k − 1)·d, i]`, which makes the
-    /// weight `[Cout, Cin, 3]` *as stored* the GEMM operand `[3·Cin, Cout]` (row `3·i + k` is
-    /// element `3·i + k` of each output channel's row: a strided view, no copy). Re-laying the
-    /// weight out as [`forward_im2col`] does cost a sixth of a 128-frame sampling step; this
-    /// copies the smaller input instead (B·F rows against Cout).
+    /// Whether `w [Cout, Cin, 3]` is a view of a contiguous `[3, Cin, Cout]` buffer (what
+    /// [`super::inference_layout`] makes): then it *is* im2col's GEMM operand `[3·Cin, Cout]`.
+    fn is_k_major(w: &FlexTensor) -> bool {
+        let [cout, cin, _] = dims3(w);
+        w.layout().strides() == [1, cout as isize, (cin * cout) as isize]
+    }
+
+    /// im2col without autodiff (sampling): nothing is kept for a backward pass. A weight in
+    /// [`super::inference_layout`] is the GEMM operand as it lies. Any other is read in place
+    /// too, with the im2col matrix laid out tap-minor (column `3·i + k` = `x[t + (k − 1)·d, i]`),
+    /// which makes the PyTorch layout `[Cout, Cin, 3]` the operand `[3·Cin, Cout]` as a strided
+    /// view: re-laying the weight out as [`forward_im2col`] does cost a sixth of a 128-frame
+    /// sampling step, and the copied input is the smaller matrix there (B·F rows against Cout).
     fn infer_im2col(x: FlexTensor, w: FlexTensor, bias: FlexTensor, d: usize) -> FlexTensor {
-        let (x, w, bias) = (contiguous(x), contiguous(w), contiguous(bias));
+        let (x, bias) = (contiguous(x), contiguous(bias));
         let [b, f, cin] = dims3(&x);
         let cout = w.layout().shape()[0];
-        let cols = tensor(
-            im2col_k3_tap_minor(values(&x), b, f, cin, d),
-            &[b * f, 3 * cin],
-        );
-        let wmat = view(&w, &[3 * cin, cout], &[1, (3 * cin) as isize], 0);
-        let mut y = reshape(matmul(cols, wmat), &[b, f, cout]);
+        let mut y = if is_k_major(&w) {
+            let offset = w.layout().start_offset();
+            let wcat = view(&w, &[3 * cin, cout], &[cout as isize, 1], offset);
+            let dims = Dims { b, f, cin, cout, d };
+            im2col_product(&x, &wcat, dims).1
+        } else {
+            let w = contiguous(w);
+            let cols = tensor(
+                im2col_k3_tap_minor(values(&x), b, f, cin, d),
+                &[b * f, 3 * cin],
+            );
+            let wmat = view(&w, &[3 * cin, cout], &[1, (3 * cin) as isize], 0);
+            reshape(matmul(cols, wmat), &[b, f, cout])
+        };
         add_bias(y.storage_mut::<f32>(), values(&bias));
         y
     }
 
     /// The inputs are contiguous (see [`forward`]).
     fn forward_im2col(x: FlexTensor, w: FlexTensor, bias: FlexTensor, dims: Dims) -> Forward {
-        let Dims { b, f, cin, cout, d } = dims;
+        let Dims { cin, cout, .. } = dims;
         let wcat = tensor(weight_as_gemm(values(&w), cin, cout), &[3 * cin, cout]);
-        let (cols, mut y) = if d == 1 {
-            let xp = tensor(pad_time(values(&x), b, f, cin, 1), &[b, f + 2, cin]);
+        let (cols, mut y) = im2col_product(&x, &wcat, dims);
+        add_bias(y.storage_mut::<f32>(), values(&bias));
+        Forward {
+            y,
+            saved: Saved::Im2col(Im2colSaved { dims, cols, wcat }),
+        }
+    }
+
+    /// `(cols, y)`: im2col's matrix of contiguous `x` (d = 1: the zero-padded input
+    /// `[B, F+2, Cin]`, whose overlapping-row view it is; d > 1: `[B·F, 3·Cin]` copied out) and
+    /// `y = cols · wcat` `[B, F, Cout]` without the bias, for `wcat [3·Cin, Cout]` (row `k·Cin + i`).
+    fn im2col_product(x: &FlexTensor, wcat: &FlexTensor, dims: Dims) -> (FlexTensor, FlexTensor) {
+        let Dims { b, f, cin, cout, d } = dims;
+        if d == 1 {
+            let xp = tensor(pad_time(values(x), b, f, cin, 1), &[b, f + 2, cin]);
             // The im2col matrix of sequence b: row t = padded rows t, t+1, t+2.
             let view = view(
                 &xp,
@@ -289,16 +328,12 @@ mod fast {
                 &[((f + 2) * cin) as isize, cin as isize, 1],
                 0,
             );
-            (xp, matmul(view, wcat.clone()))
+            let y = matmul(view, wcat.clone());
+            (xp, y)
         } else {
-            let cols = tensor(im2col_k3(values(&x), b, f, cin, d), &[b * f, 3 * cin]);
+            let cols = tensor(im2col_k3(values(x), b, f, cin, d), &[b * f, 3 * cin]);
             let y = reshape(matmul(cols.clone(), wcat.clone()), &[b, f, cout]);
             (cols, y)
-        };
-        add_bias(y.storage_mut::<f32>(), values(&bias));
-        Forward {
-            y,
-            saved: Saved::Im2col(Im2colSaved { dims, cols, wcat }),
         }
     }
 
@@ -372,6 +407,18 @@ mod fast {
     fn dims3(t: &FlexTensor) -> [usize; 3] {
         let s = t.layout().shape();
         [s[0], s[1], s[2]]
+    }
+
+    #[test]
+    fn the_inference_layout_is_read_in_place() {
+        let w = Tensor::<3>::random(
+            [5, 4, 3],
+            burn::tensor::Distribution::Default,
+            &Device::flex(),
+        );
+        assert!(!is_k_major(&bridge::into_flex(bridge::peek(&w))));
+        let laid = super::inference_layout(w);
+        assert!(is_k_major(&bridge::into_flex(bridge::peek(&laid))));
     }
 
     /// Gradients of the three inputs (None where not wanted).
@@ -591,6 +638,31 @@ mod tests {
             [2, 128, 256, 256, 4],
         ] {
             check(Algorithm::Winograd, shape, 1e-5);
+        }
+    }
+
+    /// A weight in `inference_layout` gives the same convolution on every path (plain Flex
+    /// reads it in place on im2col; Winograd and autodiff copy it back), and its values read
+    /// back unchanged.
+    #[test]
+    fn the_inference_layout_changes_storage_not_values() {
+        for (dev, shape) in [
+            (Device::flex(), [2, 9, 6, 5, 1]),
+            (Device::flex(), [1, 16, 8, 5, 3]),
+            (Device::flex().autodiff(), [2, 9, 6, 5, 1]),
+        ] {
+            let [b, f, cin, cout, d] = shape;
+            let x = random([b, f, cin], &dev);
+            let w = random([cout, cin, 3], &dev);
+            let bias = random([cout], &dev);
+            let laid = inference_layout(w.clone());
+            assert_eq!(laid.dims(), [cout, cin, 3]);
+            assert_close("values", laid.clone(), w.clone(), 0.0);
+            for algorithm in BOTH {
+                let want = conv_k3_dilated_reference(x.clone(), w.clone(), bias.clone(), d);
+                let got = conv_k3_dilated_with(x.clone(), laid.clone(), bias.clone(), d, algorithm);
+                assert_close(&format!("{algorithm:?} {shape:?}"), got, want, 1e-5);
+            }
         }
     }
 

@@ -137,7 +137,7 @@ impl NetworkDenoiser {
     pub fn new(model: &UNet, device: &Device, max_batch: usize) -> Self {
         let device = device.clone().without_autodiff();
         Self {
-            model: model.valid().to_device(&device),
+            model: model.valid().to_device(&device).prepared_for_inference(),
             device,
             max_batch: max_batch.max(1),
         }
