@@ -3,7 +3,7 @@
 //! of frames (see [`crate::kernels`]). The parameters stay in Burn's standard modules and layouts
 //! (`Conv1d [out, in, k]`, `GroupNorm` γ/β), so reference import and model files do not change.
 
-use crate::kernels::{Activation, GroupNormSpec, conv_k3, conv_k3_dilated, group_norm_act};
+use crate::kernels::{Activation, GroupNormSpec, conv_k3, conv_k3_dilated, group_norm_act, linear};
 use burn::nn::GroupNorm;
 use burn::nn::conv::Conv1d;
 use burn::prelude::*;
@@ -20,13 +20,10 @@ pub(crate) fn conv3_dilated(conv: &Conv1d, x: Tensor<3>, d: usize) -> Tensor<3> 
     conv_k3_dilated(x, conv.weight.val(), bias_of(conv), d)
 }
 
-/// A 1×1 `Conv1d` (a per-frame linear map) on `x [B, F, in]` → `[B, F, out]`.
-pub(crate) fn conv1(conv: &Conv1d, x: Tensor<3>) -> Tensor<3> {
-    let [b, f, cin] = x.dims();
-    let [cout, _, _] = conv.weight.dims();
-    let w = conv.weight.val().reshape([cout, cin]).transpose();
-    let y = x.reshape([b * f, cin]).matmul(w) + bias_of(conv).reshape([1, cout]);
-    y.reshape([b, f, cout])
+/// A 1×1 `Conv1d` (a per-frame linear map) on `x [B, F, in]` → `[B, F, out]`, plus
+/// `residual [B, F, out]` if given, in one fused op ([`linear`]).
+pub(crate) fn conv1(conv: &Conv1d, x: Tensor<3>, residual: Option<Tensor<3>>) -> Tensor<3> {
+    linear(x, conv1_matrix(conv), bias_of(conv), residual)
 }
 
 /// The weight matrix `[in, out]` of a 1×1 `Conv1d` (for fusing several projections in one GEMM).

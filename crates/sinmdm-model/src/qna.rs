@@ -14,7 +14,7 @@
 //! softmax and weighted sum are one fused op (`crate::kernels::window_attention`, which subtracts
 //! the per-window maximum: allowed by MODEL.md §2.5; the reference does not).
 
-use crate::kernels::{Activation, window_attention};
+use crate::kernels::{Activation, linear, window_attention};
 use burn::module::Param;
 use burn::nn::conv::Conv1d;
 use burn::nn::{GroupNorm, Initializer};
@@ -46,10 +46,10 @@ pub struct QnA {
     /// Channels per head d.
     pub(crate) head_dim: usize,
     /// Inference only, set by [`Self::prepared_for_inference`]: the fused value-and-score
-    /// projection `[C, C + H]` and its bias `[1, C + H]` ([`Self::fused_projection`]), computed
+    /// projection `[C, C + H]` and its bias `[C + H]` ([`Self::fused_projection`]), computed
     /// once instead of at every forward. Not a parameter: a network that trains never has it.
     #[module(skip)]
-    pub(crate) fused: Option<(Tensor<2>, Tensor<2>)>,
+    pub(crate) fused: Option<(Tensor<2>, Tensor<1>)>,
 }
 
 impl QnA {
@@ -98,27 +98,29 @@ impl QnA {
     }
 
     /// The values and the key scores as one projection: `[W_vᵀ | Wk·q̂]` `[C, C + H]` and its
-    /// bias `[1, C + H]`.
-    fn fused_projection(&self) -> (Tensor<2>, Tensor<2>) {
-        let c = self.num_heads * self.head_dim;
+    /// bias `[C + H]`.
+    fn fused_projection(&self) -> (Tensor<2>, Tensor<1>) {
         let (m, score_bias) = self.score_projection();
         let w = Tensor::cat(vec![conv1_matrix(&self.to_v), m], 1);
-        let bias =
-            Tensor::cat(vec![bias_of(&self.to_v), score_bias], 0).reshape([1, c + self.num_heads]);
+        let bias = Tensor::cat(vec![bias_of(&self.to_v), score_bias], 0);
         (w, bias)
     }
 
     /// `QnA(u)`: `u [B, F, C]` (already GroupNorm'd) → `[B, F, C]`.
     pub fn forward(&self, u: Tensor<3>) -> Tensor<3> {
-        let [b, f, c] = u.dims();
-        let h = self.num_heads;
+        self.forward_plus(u, None)
+    }
+
+    /// `QnA(u) + residual`, the add fused into the output projection.
+    pub(crate) fn forward_plus(&self, u: Tensor<3>, residual: Option<Tensor<3>>) -> Tensor<3> {
         let (w, bias) = match &self.fused {
             Some(fused) => fused.clone(),
             None => self.fused_projection(),
         };
         // Values and key scores in one GEMM: [B·F, C] × [C, C + H].
-        let vs = (u.reshape([b * f, c]).matmul(w) + bias).reshape([b, f, c + h]);
-        conv1(&self.to_out, window_attention(vs, self.rpe.val(), h))
+        let vs = linear(u, w, bias, None);
+        let attended = window_attention(vs, self.rpe.val(), self.num_heads);
+        conv1(&self.to_out, attended, residual)
     }
 }
 
@@ -155,7 +157,8 @@ impl QnaBlock {
 
     /// `h + QnA(GN(h))` for `h [B, F, C]`.
     pub fn forward(&self, h: Tensor<3>) -> Tensor<3> {
-        h.clone() + self.core(h)
+        let u = norm_act(&self.norm, h.clone(), Activation::Identity);
+        self.attention.forward_plus(u, Some(h))
     }
 }
 

@@ -120,10 +120,10 @@ impl ResBlock {
             h
         };
         let h = conv3_dilated(&self.out_conv, h, self.dilation);
-        let skip = match &self.skip {
-            Some(conv) => conv1(conv, x),
-            None => x,
-        };
-        skip + h
+        match &self.skip {
+            // The projection and the residual add in one op.
+            Some(conv) => conv1(conv, x, Some(h)),
+            None => x + h,
+        }
     }
 }
