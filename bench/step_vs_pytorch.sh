@@ -62,7 +62,8 @@ PY
   echo
   echo "A training step is matrix products: \`train GFLOP\` counts them as PyTorch runs them (UNetConfig::train_step_flops,"
   echo "2 FLOPs per multiply-add; elementwise work not counted); \`multiplied\` is what sinmdm's CPU path multiplies,"
-  echo "its kernel-3 convolutions in Winograd F(4, 3) from 512 rows (about half their products; train_step_flops_winograd)."
+  echo "its kernel-3 convolutions in Winograd F(4, 3) from 512 rows (about half their products) and its QnA key"
+  echo "projections folded into the query (C × H instead of C × C per frame; UNetConfig::train_step_flops_multiplied)."
   echo "\`GEMM\` is one large f32 product of the step's dominant shape ([B·F, 3·W] × [3·W, W], a k=3 convolution as"
   echo "a GEMM) in each library, same threads, same run (bench/torch_gemm.py for PyTorch). \`floor\` = multiplied GFLOP"
   echo "at the faster of the two GEMM rates: no implementation of these algorithms on these cores beats it."

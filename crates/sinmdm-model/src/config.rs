@@ -214,12 +214,14 @@ impl UNetConfig {
         3.0 * self.forward_flops(batch, frames) - first_conv_dx
     }
 
-    /// [`Self::train_step_flops`] as the Flex path multiplies them: each kernel-3 convolution
-    /// for which `Algorithm::for_shape` picks Winograd F(4, 3) at its dilation counts
-    /// `winograd_work` of its products (0.5 where 4·dilation divides the length), all else as is.
-    pub fn train_step_flops_winograd(&self, batch: usize, frames: usize) -> f64 {
+    /// [`Self::train_step_flops`] as sinmdm's Flex path multiplies them: each kernel-3
+    /// convolution for which `Algorithm::for_shape` picks Winograd F(4, 3) at its dilation counts
+    /// `winograd_work` of its products (0.5 where 4·dilation divides the length), and each QnA
+    /// layer projects onto its H key scores (`Wk·q̂`, C × H) instead of computing C keys per
+    /// frame (C × C: the query is shared by all windows, `qna.rs`), in all three passes.
+    pub fn train_step_flops_multiplied(&self, batch: usize, frames: usize) -> f64 {
         let rows = (batch * frames) as f64;
-        let saved: f64 = self
+        let winograd: f64 = self
             .k3_convs()
             .iter()
             .enumerate()
@@ -232,7 +234,9 @@ impl UNetConfig {
                 passes * 2.0 * rows * macs as f64 * (1.0 - winograd_work(frames, d))
             })
             .sum();
-        self.train_step_flops(batch, frames) - saved
+        let w = self.model_channels;
+        let key_fold = 3.0 * 3.0 * 2.0 * rows * (w * w - w * self.num_heads) as f64;
+        self.train_step_flops(batch, frames) - winograd - key_fold
     }
 }
 
@@ -266,24 +270,28 @@ mod tests {
         assert!((fwd / 1e9 - 39.1832).abs() < 1e-3, "{fwd}");
         let train = p.train_step_flops(64, 128);
         assert!((train / 1e9 - 115.3601).abs() < 1e-3, "{train}");
-        // 115.36 − ½ · (3 · 2 · 8192 · 1,643,520 − 2 · 8192 · 133,632) FLOPs.
-        let winograd = p.train_step_flops_winograd(64, 128);
-        assert!((winograd / 1e9 - 76.0637).abs() < 1e-3, "{winograd}");
+        // 115.36 − ½ · (3 · 2 · 8192 · 1,643,520 − 2 · 8192 · 133,632) (Winograd)
+        // − 3 layers · 3 passes · 2 · 8192 · (256² − 256 · 4) (QnA keys) = 76.0637 − 9.5127.
+        let multiplied = p.train_step_flops_multiplied(64, 128);
+        assert!((multiplied / 1e9 - 66.5510).abs() < 1e-3, "{multiplied}");
         // The fast preset's shape (B = 11 × 96 frames, width 128, dilations 2, 5, 10): its
         // dilated convs do 0.5, 0.521 (25 tiles for 96 frames) and 0.625 (30 tiles) of their
         // products; per row saved = 2·66,816·½ + 3·(3·49,152·½ + 49,152·(1 − 25/48)
-        // + 98,304·½ + 49,152·(1 − 5/8) + 66,816·½) = 661,632 multiply-adds.
+        // + 98,304·½ + 49,152·(1 − 5/8) + 66,816·½) = 661,632 multiply-adds; the QnA keys
+        // 3 · 3 · (128² − 128 · 2) = 145,152 more.
         let fast = UNetConfig {
             dilations: [2, 5, 10],
             ..UNetConfig::paper(174).with_width(128)
         };
-        let saved = fast.train_step_flops(11, 96) - fast.train_step_flops_winograd(11, 96);
-        assert!((saved - 2.0 * 1056.0 * 661_632.0).abs() < 1.0, "{saved}");
-        // One sampling-sized sequence stays on im2col: nothing saved.
-        assert_eq!(
-            p.train_step_flops_winograd(1, 128),
-            p.train_step_flops(1, 128)
+        let saved = fast.train_step_flops(11, 96) - fast.train_step_flops_multiplied(11, 96);
+        assert!(
+            (saved - 2.0 * 1056.0 * (661_632.0 + 145_152.0)).abs() < 1.0,
+            "{saved}"
         );
+        // One sampling-sized sequence stays on im2col: only the QnA keys are saved.
+        let keys = 9.0 * 2.0 * 128.0 * (65_536.0 - 1_024.0);
+        let one = p.train_step_flops(1, 128) - p.train_step_flops_multiplied(1, 128);
+        assert!((one - keys).abs() < 1.0, "{one}");
     }
 
     #[test]

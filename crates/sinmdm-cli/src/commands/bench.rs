@@ -87,9 +87,10 @@ fn step(a: BenchStepArgs) -> Result<()> {
     let gflops = |flops: f64, ms: f64| flops / ms / 1e6;
     let gemm_rate = gflops(2.0 * (m * k * n) as f64, gemm_ms);
     let train_flops = unet.train_step_flops(a.batch, a.frames);
-    // What the CPU path multiplies: its large kernel-3 convolutions run Winograd.
+    // What the CPU path multiplies: its large kernel-3 convolutions run Winograd and the QnA
+    // keys are folded into the query.
     let multiplied = match a.device {
-        DeviceArg::Cpu => unet.train_step_flops_winograd(a.batch, a.frames),
+        DeviceArg::Cpu => unet.train_step_flops_multiplied(a.batch, a.frames),
         _ => train_flops,
     };
     let sample_flops = unet.forward_flops(1, a.frames);
