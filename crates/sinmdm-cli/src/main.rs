@@ -1,12 +1,20 @@
 //! The `sinmdm` command-line tool: clap definitions live in `args.rs`, each subcommand in its own
 //! file under `commands/`, which turns arguments into library calls.
 
+/// `eprintln!` that never panics: progress, warnings and errors go to stderr, and a closed
+/// stderr (`sinmdm … 2>&1 | head`) must not turn a run into a panic.
+macro_rules! note {
+    ($($arg:tt)*) => {{
+        use std::io::Write as _;
+        let _ = writeln!(std::io::stderr(), $($arg)*);
+    }};
+}
+
 mod args;
 mod clip;
 mod commands;
 
 use clap::Parser;
-use std::io::Write;
 use std::process::ExitCode;
 
 fn main() -> ExitCode {
@@ -20,8 +28,7 @@ fn main() -> ExitCode {
             {
                 return ExitCode::SUCCESS;
             }
-            // Not eprintln!: a closed stderr must not turn the error into a panic.
-            let _ = writeln!(std::io::stderr(), "error: {err:#}");
+            note!("error: {err:#}");
             ExitCode::from(2)
         }
     }

@@ -123,7 +123,7 @@ impl UNet {
     /// ([`QnA::prepared_for_inference`](crate::qna::QnA)). Outputs and the saved form are
     /// unchanged. Only for a network that samples and never trains again (`NetworkDenoiser`
     /// makes one): the QnA projections are a cache of the parameters, not parameters.
-    pub fn prepared_for_inference(mut self) -> Self {
+    pub(crate) fn prepared_for_inference(mut self) -> Self {
         use crate::kernels::conv_k3::inference_layout;
         let prepare = |mut conv: Conv1d| {
             conv.weight = conv.weight.map(inference_layout);

@@ -469,6 +469,8 @@ fn parse_joint<'a>(
         ));
     }
     lx.expect_word("{")?;
+    // How messages name the joint: clipped and escaped like any quoted file text.
+    let label = quote(name.to_string());
     let index = joints.len();
     joints.push(Joint {
         name: name.to_string(),
@@ -480,7 +482,7 @@ fn parse_joint<'a>(
     let mut have_offset = false;
     let mut have_channels = false;
     loop {
-        let t = lx.expect_any(&format!("'}}' closing joint '{name}'"))?;
+        let t = lx.expect_any(&format!("'}}' closing joint '{label}'"))?;
         match t.text {
             "OFFSET" => {
                 if have_offset {
@@ -518,7 +520,7 @@ fn parse_joint<'a>(
             }
             "JOINT" => {
                 if !have_offset {
-                    return Err(lx.error(t.line, format!("OFFSET of joint '{name}'"), "'JOINT'"));
+                    return Err(lx.error(t.line, format!("OFFSET of joint '{label}'"), "'JOINT'"));
                 }
                 parse_joint(lx, t, Some(index), depth + 1, joints)?;
             }
@@ -526,7 +528,7 @@ fn parse_joint<'a>(
                 if !have_offset {
                     return Err(lx.error(
                         t.line,
-                        format!("OFFSET of joint '{name}'"),
+                        format!("OFFSET of joint '{label}'"),
                         "'End Site'",
                     ));
                 }
@@ -542,14 +544,14 @@ fn parse_joint<'a>(
             }
             "}" => {
                 if !have_offset {
-                    return Err(lx.error(t.line, format!("OFFSET of joint '{name}'"), "'}'"));
+                    return Err(lx.error(t.line, format!("OFFSET of joint '{label}'"), "'}'"));
                 }
                 return Ok(());
             }
             other => {
                 return Err(lx.error(
                     t.line,
-                    format!("OFFSET, CHANNELS, JOINT, End Site or '}}' in joint '{name}'"),
+                    format!("OFFSET, CHANNELS, JOINT, End Site or '}}' in joint '{label}'"),
                     format!("'{other}'"),
                 ));
             }
@@ -819,6 +821,10 @@ mod tests {
         let long = "A".repeat(100_000);
         let (_, _, found) = bvh_err(parse(&format!("{long}\n")));
         assert_eq!(found, format!("'{}…", "A".repeat(59)));
+        // A joint name quoted in what was expected is clipped too.
+        let named = format!("HIERARCHY\nROOT {long}\n{{\nFOO\n");
+        let (_, expected, _) = bvh_err(parse(&named));
+        assert!(expected.len() < 200 && expected.contains('…'), "{expected}");
         let (_, _, found) = bvh_err(parse("\u{1}\u{7f}garbage"));
         assert_eq!(found, "'\\u{1}\\u{7f}garbage'");
     }

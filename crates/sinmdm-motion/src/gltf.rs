@@ -714,10 +714,11 @@ fn check_clip(c: &ExportClip) -> Result<()> {
     let skeleton = &c.clip.skeleton;
     let rest = fk::world_pose(skeleton, &fk::rest_pose(skeleton));
     for (joint, &at) in skeleton.joints().iter().zip(&rest.positions) {
-        if !fits(joint.offset) || !fits(at) {
+        let ends_fit = joint.end_sites.iter().all(|&e| fits(e) && fits(at + e));
+        if !fits(joint.offset) || !fits(at) || !ends_fit {
             return Err(invalid(format!(
-                "clip '{}' joint '{}': offset {} does not fit a 32-bit float (glTF's type); \
-                 check the unit scale",
+                "clip '{}' joint '{}': offset {} (or an End Site's) does not fit a 32-bit float \
+                 (glTF's type); check the unit scale",
                 c.name,
                 joint.name,
                 sci(joint.offset)
@@ -1140,5 +1141,15 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(err.contains("32-bit float"), "{err}");
+        // An End Site too (it becomes a node and part of the mesh).
+        let mut c = clip();
+        let mut joints = c.skeleton.joints().to_vec();
+        let leaf = joints.len() - 1;
+        joints[leaf].end_sites = vec![DVec3::new(0.0, 1e300, 0.0)];
+        c.skeleton = Skeleton::new(joints).unwrap();
+        let err = to_glb_bytes(&[export(&c, "c")], &ExportOptions::default())
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("End Site"), "{err}");
     }
 }

@@ -389,13 +389,28 @@ pub fn render_still(clips: &[&Clip], t: f64, opts: &RenderOptions) -> Result<Ima
     })
 }
 
+/// Most frames one GIF gets: an hour at 30 fps. More means a wrong frame time (a clip whose
+/// `Frame Time` reads 1e9 s) and would render for days.
+pub const MAX_GIF_FRAMES: u64 = 108_000;
+
 /// The clips as an animated, looping GIF (bytes), side by side, as long as the longest clip.
 pub fn render_gif(clips: &[&Clip], opts: &RenderOptions) -> Result<Vec<u8>> {
     let figs = figures(clips, opts)?;
     let layout = anim_layout(&figs, opts)?;
     let dt = gif_frame_time(figs[0].frame_time, opts.fps)?;
     let duration = figs.iter().map(Figure::duration).fold(0.0, f64::max);
-    let frames = ((duration / dt) - 1e-6).ceil().max(1.0) as u64;
+    let frames = ((duration / dt) - 1e-6).ceil().max(1.0);
+    if frames > MAX_GIF_FRAMES as f64 {
+        return Err(Error::Invalid {
+            field: "GIF".into(),
+            message: format!(
+                "{duration} s at {:.3} fps would be {frames:.0} GIF frames, more than \
+                 {MAX_GIF_FRAMES}; check the frame time or pass a lower --fps",
+                1.0 / dt
+            ),
+        });
+    }
+    let frames = frames as u64;
     let (w, h) = layout.panel;
     let mut enc = gif_encode::GifEncoder::new(w * figs.len() as u32, h, dt)?;
     for k in 0..frames {
@@ -603,6 +618,20 @@ mod tests {
             }
         }
         n
+    }
+
+    #[test]
+    fn a_gif_of_absurd_length_is_refused_before_rendering() {
+        // Two frames 1e9 s apart shown at 30 fps would be 3e10 GIF frames.
+        let mut clip = walker(2, 2, 1.0);
+        clip.frame_time = 1e9;
+        let opts = RenderOptions {
+            fps: Some(30.0),
+            height: Some(64),
+            ..RenderOptions::default()
+        };
+        let err = render_gif(&[&clip], &opts).unwrap_err().to_string();
+        assert!(err.contains("more than 108000"), "{err}");
     }
 
     #[test]

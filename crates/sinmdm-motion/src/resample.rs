@@ -78,13 +78,14 @@ pub fn resample(clip: &Clip, target_fps: f64) -> Result<(Clip, ResampleReport)> 
     let n = clip.frame_count();
     let ratio = source_fps / target_fps;
     let k = ratio.round();
+    let decimates = k >= 1.0 && (ratio - k).abs() < 1e-6;
     // The interpolated length, before anything is allocated (decimation only shortens).
     let count = if n == 0 {
         0.0
     } else {
         ((n - 1) as f64 / ratio + 1e-9).floor() + 1.0
     };
-    if count > MAX_FRAMES as f64 {
+    if !decimates && count > MAX_FRAMES as f64 {
         return Err(Error::Invalid {
             field: "fps".into(),
             message: format!(
@@ -95,7 +96,7 @@ pub fn resample(clip: &Clip, target_fps: f64) -> Result<(Clip, ResampleReport)> 
             ),
         });
     }
-    let (out, method) = if k >= 1.0 && (ratio - k).abs() < 1e-6 {
+    let (out, method) = if decimates {
         let factor = k as usize;
         (decimate(clip, factor), ResampleMethod::Decimate { factor })
     } else {

@@ -144,7 +144,7 @@ fn train_or_reuse(
     bar.finish_and_clear();
     match outcome {
         RunOutcome::Finished => {}
-        RunOutcome::OutOfTime if trainer.steps_done() > 0 => eprintln!(
+        RunOutcome::OutOfTime if trainer.steps_done() > 0 => note!(
             "  train_minutes = {}: stopped at step {} of {steps}",
             train_minutes.unwrap_or_default(),
             trainer.steps_done()
@@ -291,7 +291,7 @@ fn run_clip(
         ..EvalOptions::default()
     };
     let sampler = sampler_of(m);
-    eprintln!(
+    note!(
         "clip {}: {} frames at {} fps, {} channels; samples {} × {frames} frames",
         entry.name,
         gt.features.frames(),
@@ -333,7 +333,7 @@ fn run_clip(
         let motion_s = (m.samples * frames) as f64 / meta.fps();
         let report = scoring::score(&gt, &samples, &meta.representation, &opts)
             .with_context(|| format!("scoring {} {}", entry.name, preset.as_str()))?;
-        eprintln!(
+        note!(
             "  {}: {} steps, train {:.1} s{}, sampling {:.3} s per motion second, coverage {:.1}, GD {:.3}",
             preset.as_str(),
             facts.steps,
@@ -571,7 +571,7 @@ pub fn run(args: BenchRunArgs) -> Result<()> {
         &methods,
         &radar_axes(&rows, &avgs),
     )? {
-        eprintln!("warning: {w}");
+        note!("warning: {w}");
         notes.push(w);
     }
     notes.push(format!(
@@ -610,7 +610,7 @@ pub fn run(args: BenchRunArgs) -> Result<()> {
             rows: json_rows,
         })? + "\n",
     )?;
-    eprintln!(
+    note!(
         "wrote {}, {}, {}, {}",
         md_path.display(),
         csv_path.display(),

@@ -57,7 +57,7 @@ pub fn run(args: ComposeArgs) -> Result<()> {
         } else {
             String::new()
         };
-        eprintln!(
+        note!(
             "following the reference: {} joint(s): {}{tail}",
             names.len(),
             shown.join(", ")

@@ -46,12 +46,12 @@ pub fn run(args: ConvertArgs) -> Result<()> {
     let format = output_format(&args.output, args.format)?;
     let loaded = clip::load(&args.input, &args.clip_args)?;
     for w in &loaded.warnings {
-        eprintln!("warning: {w}");
+        note!("warning: {w}");
     }
     let mut clip = loaded.clip;
     if let Some(fps) = parse_fps(&args.fps)? {
         let (resampled, report) = resample::resample(&clip, fps)?;
-        eprintln!(
+        note!(
             "resampled {} frames at {} fps to {} frames at {} fps ({:?})",
             report.source_frames,
             report.source_fps,
@@ -89,7 +89,7 @@ pub fn run(args: ConvertArgs) -> Result<()> {
             .with_context(|| format!("converting {}", args.input.display()))?;
         }
     }
-    eprintln!(
+    note!(
         "wrote {} ({} frames at {:.3} fps)",
         args.output.display(),
         clip.frame_count(),

@@ -234,7 +234,7 @@ fn eval_model(
         Generator::load(model, &device).with_context(|| format!("loading {}", model.display()))?;
     generator.set_project(!args.no_project);
     let (gt, warnings) = model_gt(&generator, gt_path)?;
-    warnings.iter().for_each(|w| eprintln!("warning: {w}"));
+    warnings.iter().for_each(|w| note!("warning: {w}"));
     let count = samples_of(args)?;
     let frames = parse_length(&args.length, gt.features.frames(), generator.fps())?;
     let sampler = sampler_of(args.sampler, args.steps)?;
@@ -280,7 +280,7 @@ fn eval_files(args: &EvalArgs, gt_path: &Path, opts: &EvalOptions) -> Result<Eva
     )?;
     warnings
         .iter()
-        .for_each(|w| eprintln!("warning: {}: {w}", gt_path.display()));
+        .for_each(|w| note!("warning: {}: {w}", gt_path.display()));
     for p in &args.inputs {
         if !p.exists() {
             bail!("{}: no such file", p.display());
@@ -294,7 +294,7 @@ fn eval_files(args: &EvalArgs, gt_path: &Path, opts: &EvalOptions) -> Result<Eva
             sample_fps: args.sample_fps,
             meta: &reference.meta,
         },
-        &|w| eprintln!("warning: {w}"),
+        &|w| note!("warning: {w}"),
     )?;
     let mut report = scoring::score(&reference.gt, &samples, &reference.meta, opts)?;
     report.set_info(

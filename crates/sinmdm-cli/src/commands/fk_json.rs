@@ -107,7 +107,7 @@ pub fn write(file: &Path, clip_args: &ClipArgs, out: &Path) -> Result<()> {
     };
     let text = serde_json::to_string(&d)?;
     std::fs::write(out, text + "\n").with_context(|| format!("writing {}", out.display()))?;
-    eprintln!(
+    note!(
         "wrote {}: FK of {} frames × {} joints ({} space)",
         out.display(),
         d.frames,

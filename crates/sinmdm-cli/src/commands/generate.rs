@@ -168,9 +168,9 @@ pub fn run(args: GenerateArgs) -> Result<()> {
     )?;
     if args.preview {
         let preview = crate::commands::render::write_preview(&args.output, &clips)?;
-        eprintln!("preview: {}", preview.display());
+        note!("preview: {}", preview.display());
     }
-    eprintln!(
+    note!(
         "wrote {} motion(s) of {frames} frames at {} fps ({:.2} s each) in {:.2} s: {}",
         clips.len(),
         // 30.00012 (a 120.0005 fps capture decimated by 4) reads as 30.

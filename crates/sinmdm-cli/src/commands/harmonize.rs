@@ -63,7 +63,7 @@ pub fn run(args: HarmonizeArgs) -> Result<()> {
     bar.finish_and_clear();
     let seconds = started.elapsed().as_secs_f64();
     if content.frames() % 2 == 1 {
-        eprintln!(
+        note!(
             "note: the content has {} frames at the model rate; ILVR needs an even length, so the \
              last frame was dropped",
             content.frames()

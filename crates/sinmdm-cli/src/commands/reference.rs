@@ -67,7 +67,7 @@ pub fn load_reference(generator: &Generator, path: &Path, args: &ClipArgs) -> Re
     }
     let loaded = clip::load(path, &args)?;
     for w in &loaded.warnings {
-        eprintln!("warning: {}: {w}", path.display());
+        note!("warning: {}: {w}", path.display());
     }
     let reference = Reference::new(generator.meta(), &loaded.clip)
         .with_context(|| format!("using {} as the reference", path.display()))?;
@@ -78,14 +78,14 @@ pub fn load_reference(generator: &Generator, path: &Path, args: &ClipArgs) -> Re
             .iter()
             .map(|&j| loaded.clip.skeleton.joint(j).name.as_str())
             .collect();
-        eprintln!(
+        note!(
             "warning: {} translates joint(s) {} that the model does not animate; they are held at \
              rest",
             path.display(),
             names.join(", ")
         );
     }
-    eprintln!(
+    note!(
         "reference {}: {} frames at {} fps → {} frames at the model's {} fps",
         path.display(),
         reference.source_frames,
@@ -161,7 +161,7 @@ pub fn report(
             "sampling_seconds": sampling_seconds,
         }),
     )?;
-    eprintln!(
+    note!(
         "{command}: wrote {} motion(s) of {frames} frames at the model's {fps} fps ({:.2} s each) \
          in {sampling_seconds:.2} s: {}",
         clips.len(),

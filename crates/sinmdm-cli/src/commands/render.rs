@@ -30,13 +30,13 @@ pub fn load_any(path: &Path, clip_args: &ClipArgs, animation: Option<usize>) -> 
         let imported = gltf_import::read_file(path, animation)
             .with_context(|| format!("reading {}", path.display()))?;
         for w in &imported.warnings {
-            eprintln!("warning: {}: {w}", path.display());
+            note!("warning: {}: {w}", path.display());
         }
         Ok(imported.clip)
     } else {
         let loaded = clip::load(path, clip_args)?;
         for w in &loaded.warnings {
-            eprintln!("warning: {}: {w}", path.display());
+            note!("warning: {}: {w}", path.display());
         }
         Ok(loaded.clip)
     }
@@ -138,7 +138,7 @@ pub fn run(args: RenderArgs) -> Result<()> {
     let size = std::fs::metadata(&args.output)
         .map(|m| m.len())
         .unwrap_or(0);
-    eprintln!(
+    note!(
         "wrote {} ({} clip(s), {:.0} KiB)",
         args.output.display(),
         clips.len(),

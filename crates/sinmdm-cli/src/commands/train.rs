@@ -36,7 +36,7 @@ pub fn run(args: TrainArgs) -> Result<()> {
         std::fs::read(&args.clip).with_context(|| format!("reading {}", args.clip.display()))?;
     let loaded = clip::load(&args.clip, &args.clip_args)?;
     for w in &loaded.warnings {
-        eprintln!("warning: {w}");
+        note!("warning: {w}");
     }
     let contact_joints = if args.contact_joints.is_empty() {
         None
@@ -64,7 +64,7 @@ pub fn run(args: TrainArgs) -> Result<()> {
         },
     )?;
     let r = &data.meta.resample;
-    eprintln!(
+    note!(
         "clip: {} frames at {} fps → {} frames at {} fps ({:?}); {} channels; contacts: {}",
         r.source_frames,
         r.source_fps,
@@ -109,7 +109,7 @@ pub fn run(args: TrainArgs) -> Result<()> {
                 data.features.channels()
             );
         }
-        eprintln!(
+        note!(
             "resuming from {} at step {}",
             ckpt.display(),
             t.steps_done()
@@ -166,7 +166,7 @@ pub fn run(args: TrainArgs) -> Result<()> {
         Trainer::new(config, data.source(Some(source_hash(&bytes))), &device)?
     };
     let cfg = trainer.config().clone();
-    eprintln!(
+    note!(
         "training: width {}, {} parameters, batch {}, {}, {} steps, lr {}{}{}",
         cfg.unet.model_channels,
         cfg.unet.num_params(),
@@ -181,7 +181,7 @@ pub fn run(args: TrainArgs) -> Result<()> {
             ", weight average (EMA) decay {d}"
         ))
     );
-    eprintln!(
+    note!(
         "          receptive field {} frames, dropout {}, tempo augmentation {}, loss weighting over t: {}",
         cfg.unet.receptive_field(),
         cfg.unet.dropout,
@@ -216,7 +216,7 @@ pub fn run(args: TrainArgs) -> Result<()> {
         ));
         if plain && (last_line.elapsed().as_secs() >= 10 || p.step == p.total) {
             last_line = Instant::now();
-            eprintln!(
+            note!(
                 "step {}/{}  loss {:.5}  {:.2} steps/s  ETA {:.0} s",
                 p.step,
                 p.total,
@@ -229,7 +229,7 @@ pub fn run(args: TrainArgs) -> Result<()> {
     bar.finish_and_clear();
     match outcome {
         RunOutcome::Stopped => {
-            eprintln!(
+            note!(
                 "stopped at step {}; checkpoint {} (continue with --resume)",
                 trainer.steps_done(),
                 ckpt.display()
@@ -242,7 +242,7 @@ pub fn run(args: TrainArgs) -> Result<()> {
                 args.minutes.unwrap_or_default()
             );
         }
-        RunOutcome::OutOfTime => eprintln!(
+        RunOutcome::OutOfTime => note!(
             "time budget of {} min reached at step {} of {}; writing the model as it is \
              (continue to {} steps with --resume; checkpoint {})",
             args.minutes.unwrap_or_default(),
@@ -254,7 +254,7 @@ pub fn run(args: TrainArgs) -> Result<()> {
         RunOutcome::Finished => {}
     }
     trainer.save_model(&args.output)?;
-    eprintln!(
+    note!(
         "wrote {} ({} steps) in {:.1} s",
         args.output.display(),
         trainer.steps_done(),

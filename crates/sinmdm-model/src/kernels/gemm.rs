@@ -72,12 +72,16 @@ impl<'a> Operand<'a> {
         if count == 0 || self.rows == 0 || self.cols == 0 {
             return true;
         }
-        let last = (count - 1) * self.batch
-            + (self.rows - 1) * self.row_stride
-            + (self.cols - 1) * self.col_stride;
-        self.offset
-            .checked_add(last)
-            .is_some_and(|end| end < self.data.len())
+        // Checked throughout: a view may carry any strides, and a wrapped sum would pass.
+        let span = |n: usize, stride: usize| (n - 1).checked_mul(stride);
+        let last = [
+            span(count, self.batch),
+            span(self.rows, self.row_stride),
+            span(self.cols, self.col_stride),
+        ]
+        .into_iter()
+        .try_fold(self.offset, |acc, s| acc.checked_add(s?));
+        last.is_some_and(|end| end < self.data.len())
     }
 
     /// Pointer to matrix `i` (which [`Self::fits`] has checked).
@@ -99,7 +103,8 @@ pub(crate) fn matmul(lhs: FlexTensor, rhs: FlexTensor) -> FlexTensor {
         lhs.layout().shape().num_dims(),
         rhs.layout().shape().num_dims(),
     );
-    let batch = na.max(nb);
+    // A shared (single) matrix broadcasts over the other side's batch, which may be empty.
+    let batch = if na == 1 { nb } else { na };
     assert!(
         a.cols == b.rows && (na == nb || na == 1 || nb == 1),
         "matmul: {:?} × {:?}",
@@ -228,6 +233,9 @@ mod tests {
         let x = tensor(values(&dense(2 * 256, 256, 8.0)).to_vec(), &[2, 256, 256]);
         let w = dense(256, 200, 9.0);
         close(&matmul(x.clone(), w.clone()), &flex_matmul(x, w));
+        // An empty batch against a shared matrix: an empty result, nothing read.
+        let e = matmul(tensor(vec![], &[0, 3, 4]), dense(4, 5, 10.0));
+        assert_eq!(e.layout().shape().to_vec(), vec![0, 3, 5]);
         // K = 0: zeros.
         let e = matmul(tensor(vec![], &[3, 0]), tensor(vec![], &[0, 4]));
         assert_eq!(values(&e), &[0.0; 12]);
