@@ -154,8 +154,7 @@ mod fast {
 
     use crate::kernels::bridge::{self, Placement};
     use crate::kernels::flex_buf::{
-        column_sums, contiguous, im2col_k3, im2col_k3_tap_minor, pad_time, reshape, tensor, values,
-        view,
+        add_rows, column_sums, contiguous, im2col_k3, pad_time, reshape, tensor, values, view,
     };
     use crate::kernels::gemm::matmul;
     use crate::kernels::winograd::{self, Tiling};
@@ -237,23 +236,24 @@ mod fast {
         algorithm: Algorithm,
     ) -> Forward {
         let x = contiguous(x);
-        let w = contiguous(w);
         let bias = contiguous(bias);
         let [b, f, cin] = dims3(&x);
         let cout = w.layout().shape()[0];
         let dims = Dims { b, f, cin, cout, d };
         match algorithm {
-            Algorithm::Im2col => forward_im2col(x, w, bias, dims),
+            Algorithm::Im2col => forward_im2col(x, contiguous(w), bias, dims),
+            // Its weight transforms read `w` through its strides (the sampler's k-major layout
+            // stays as it is).
             Algorithm::Winograd => forward_winograd(x, w, bias, dims),
         }
     }
 
-    /// The inputs are contiguous (see [`forward`]).
+    /// `x` and `bias` are contiguous, `w` any layout (see [`forward`]).
     fn forward_winograd(x: FlexTensor, w: FlexTensor, bias: FlexTensor, dims: Dims) -> Forward {
         let Dims {
             b, f, cin, cout, ..
         } = dims;
-        let u = winograd::weight_transform(values(&w), [cout, cin]);
+        let u = winograd::weight_transform(&w);
         let out = winograd::convolve(
             values(&x),
             u,
@@ -274,31 +274,24 @@ mod fast {
         w.layout().strides() == [1, cout as isize, (cin * cout) as isize]
     }
 
-    /// im2col without autodiff (sampling): nothing is kept for a backward pass. A weight in
-    /// [`super::inference_layout`] is the GEMM operand as it lies. Any other is read in place
-    /// too, with the im2col matrix laid out tap-minor (column `3·i + k` = `x[t + (k − 1)·d, i]`),
-    /// which makes the PyTorch layout `[Cout, Cin, 3]` the operand `[3·Cin, Cout]` as a strided
-    /// view: re-laying the weight out as [`forward_im2col`] does cost a sixth of a 128-frame
-    /// sampling step, and the copied input is the smaller matrix there (B·F rows against Cout).
+    /// im2col without autodiff (sampling): nothing is kept for a backward pass, and a weight in
+    /// [`super::inference_layout`] is the GEMM operand as it lies (any other is re-laid out as
+    /// [`forward_im2col`] does; that re-layout had cost a sixth of a 128-frame sampling step).
     fn infer_im2col(x: FlexTensor, w: FlexTensor, bias: FlexTensor, d: usize) -> FlexTensor {
         let (x, bias) = (contiguous(x), contiguous(bias));
         let [b, f, cin] = dims3(&x);
         let cout = w.layout().shape()[0];
-        let mut y = if is_k_major(&w) {
+        let wcat = if is_k_major(&w) {
             let offset = w.layout().start_offset();
-            let wcat = view(&w, &[3 * cin, cout], &[cout as isize, 1], offset);
-            let dims = Dims { b, f, cin, cout, d };
-            im2col_product(&x, &wcat, dims).1
+            view(&w, &[3 * cin, cout], &[cout as isize, 1], offset)
         } else {
-            let w = contiguous(w);
-            let cols = tensor(
-                im2col_k3_tap_minor(values(&x), b, f, cin, d),
-                &[b * f, 3 * cin],
-            );
-            let wmat = view(&w, &[3 * cin, cout], &[1, (3 * cin) as isize], 0);
-            reshape(matmul(cols, wmat), &[b, f, cout])
+            tensor(
+                weight_as_gemm(values(&contiguous(w)), cin, cout),
+                &[3 * cin, cout],
+            )
         };
-        add_bias(y.storage_mut::<f32>(), values(&bias));
+        let (_, mut y) = im2col_product(&x, &wcat, Dims { b, f, cin, cout, d });
+        add_rows(y.storage_mut::<f32>(), values(&bias), None);
         y
     }
 
@@ -307,7 +300,7 @@ mod fast {
         let Dims { cin, cout, .. } = dims;
         let wcat = tensor(weight_as_gemm(values(&w), cin, cout), &[3 * cin, cout]);
         let (cols, mut y) = im2col_product(&x, &wcat, dims);
-        add_bias(y.storage_mut::<f32>(), values(&bias));
+        add_rows(y.storage_mut::<f32>(), values(&bias), None);
         Forward {
             y,
             saved: Saved::Im2col(Im2colSaved { dims, cols, wcat }),
@@ -382,18 +375,6 @@ mod fast {
         out
     }
 
-    fn add_bias(y: &mut [f32], bias: &[f32]) {
-        use rayon::prelude::*;
-        let c = bias.len();
-        y.par_chunks_mut(c * 64).for_each(|rows| {
-            for row in rows.chunks_exact_mut(c) {
-                for (v, &b) in row.iter_mut().zip(bias) {
-                    *v += b;
-                }
-            }
-        });
-    }
-
     impl Dims {
         fn tiling(&self) -> Tiling {
             Tiling {
@@ -448,7 +429,7 @@ mod fast {
         let tiling = saved.dims.tiling();
         // ∂x[s] = Σ_k W_{2−k}ᵀ · ∂y[s + (k − 1)·d]: the same convolution of ∂y, transposed weight.
         let x = want[0].then(|| {
-            let u = winograd::weight_transform_transposed(values(&saved.w), [cout, cin]);
+            let u = winograd::weight_transform_transposed(&saved.w);
             let dx = winograd::convolve(values(gy), u, None, tiling, [cout, cin]).y;
             tensor(dx, &[b, f, cin])
         });
@@ -579,8 +560,7 @@ mod tests {
             grad_of(&bias, &want),
             tol,
         );
-        // Without autodiff (the sampler's path): Winograd runs the same kernel, im2col its own
-        // layout (`infer_im2col`).
+        // Without autodiff (the sampler's path, `infer_im2col` for im2col).
         let plain = Device::flex();
         let (xp, wp, bp) = (
             random([b, f, cin], &plain),

@@ -91,28 +91,32 @@ pub(crate) fn im2col_k3(x: &[f32], b: usize, f: usize, c: usize, d: usize) -> Ve
     out
 }
 
-/// [`im2col_k3`] with the taps innermost: row `b·F + t`, column `3·i + k` is
-/// `x[b, t + (k − 1)·d, i]` (zero outside the sequence), the layout whose GEMM partner is the
-/// PyTorch weight `[Cout, Cin, 3]` read in place.
-pub(crate) fn im2col_k3_tap_minor(x: &[f32], b: usize, f: usize, c: usize, d: usize) -> Vec<f32> {
-    let mut out = vec![0.0f32; b * f * 3 * c];
-    out.par_chunks_mut(f * 3 * c)
-        .zip(x.par_chunks(f * c))
-        .for_each(|(dst, src)| {
-            let zero = vec![0.0f32; c];
-            let frame = |s: Option<usize>| match s.filter(|&s| s < f) {
-                Some(s) => &src[s * c..(s + 1) * c],
-                None => &zero[..],
-            };
-            for (t, row) in dst.chunks_exact_mut(3 * c).enumerate() {
-                let (prev, cur, next) =
-                    (frame(t.checked_sub(d)), frame(Some(t)), frame(Some(t + d)));
-                for (i, taps) in row.chunks_exact_mut(3).enumerate() {
-                    taps.copy_from_slice(&[prev[i], cur[i], next[i]]);
+/// `y[r] += bias (+ residual[r])` for every row `r` of a row-major `[rows, C]` buffer, `C` =
+/// `bias.len()`, in parallel (the kernels' bias and residual adds; Flex's own adds are serial).
+pub(crate) fn add_rows(y: &mut [f32], bias: &[f32], residual: Option<&[f32]>) {
+    const ROWS_PER_TASK: usize = 64;
+    let c = bias.len();
+    y.par_chunks_mut(ROWS_PER_TASK * c)
+        .enumerate()
+        .for_each(|(task, rows)| {
+            let start = task * ROWS_PER_TASK * c;
+            match residual.map(|r| &r[start..start + rows.len()]) {
+                Some(res) => {
+                    for (row, r) in rows.chunks_exact_mut(c).zip(res.chunks_exact(c)) {
+                        for ((v, &b), &rv) in row.iter_mut().zip(bias).zip(r) {
+                            *v += b + rv;
+                        }
+                    }
+                }
+                None => {
+                    for row in rows.chunks_exact_mut(c) {
+                        for (v, &b) in row.iter_mut().zip(bias) {
+                            *v += b;
+                        }
+                    }
                 }
             }
         });
-    out
 }
 
 /// Column sums of a row-major `[rows, cols]` matrix, in f64 partial sums per chunk of rows.

@@ -66,14 +66,12 @@ mod fast {
     use burn_autodiff::grads::Gradients;
     use burn_autodiff::ops::{Backward, Ops, OpsKind};
     use burn_flex::{Flex, FlexTensor};
-    use rayon::prelude::*;
 
     use crate::kernels::bridge::{self, Placement};
-    use crate::kernels::flex_buf::{column_sums, contiguous, reshape, values, view};
+    use crate::kernels::flex_buf::{
+        add_rows, column_sums, contiguous, reshape, tensor, values, view,
+    };
     use crate::kernels::gemm::matmul;
-
-    /// Rows per parallel task of the bias and residual pass.
-    const ROWS_PER_TASK: usize = 64;
 
     /// The fast path, or None if the tensors are not all on Flex.
     pub(super) fn linear(
@@ -128,32 +126,10 @@ mod fast {
         let cout = w.layout().shape()[1];
         let x = reshape(x, &[b * f, cin]);
         let mut y = matmul(x.clone(), w.clone());
-        let bias = contiguous(bias.clone());
-        let residual = residual.map(contiguous);
-        let (bias, residual) = (values(&bias), residual.as_ref().map(values));
+        let (bias, residual) = (contiguous(bias.clone()), residual.map(contiguous));
         // `y` is new and unshared: its storage is written in place.
-        let out = y.storage_mut::<f32>();
-        out.par_chunks_mut(ROWS_PER_TASK * cout)
-            .enumerate()
-            .for_each(|(task, rows)| {
-                let start = task * ROWS_PER_TASK * cout;
-                let res = residual.map(|r| &r[start..start + rows.len()]);
-                for (i, row) in rows.chunks_exact_mut(cout).enumerate() {
-                    match res {
-                        Some(r) => {
-                            let r = &r[i * cout..(i + 1) * cout];
-                            for ((v, &bv), &rv) in row.iter_mut().zip(bias).zip(r) {
-                                *v += bv + rv;
-                            }
-                        }
-                        None => {
-                            for (v, &bv) in row.iter_mut().zip(bias) {
-                                *v += bv;
-                            }
-                        }
-                    }
-                }
-            });
+        let residual = residual.as_ref().map(values);
+        add_rows(y.storage_mut::<f32>(), values(&bias), residual);
         Forward {
             y: reshape(y, &[b, f, cout]),
             saved: Saved { x, w: w.clone() },
@@ -179,8 +155,7 @@ mod fast {
             let xt = view(&saved.x, &[cin, rows], &[1, cin as isize], 0);
             matmul(xt, g.clone())
         });
-        let db = want[2]
-            .then(|| crate::kernels::flex_buf::tensor(column_sums(values(&g), cout), &[cout]));
+        let db = want[2].then(|| tensor(column_sums(values(&g), cout), &[cout]));
         let dr = want[3].then(|| reshape(g, &[shape[0], shape[1], cout]));
         [dx, dw, db, dr]
     }

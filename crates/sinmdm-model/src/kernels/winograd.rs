@@ -86,10 +86,11 @@ impl Tiling {
 
 /// `U [6, Cin, Cout]` of a forward convolution with `w [Cout, Cin, 3]` (PyTorch layout):
 /// `U[l, i, o] = Σ_k G[l, k] · w[o, i, k]`, a transposed view of [`transform_rows`]'s buffer
-/// (the GEMM packs its operands either way; reading `w` in order is what matters here).
-pub(crate) fn weight_transform(w: &[f32], [cout, cin]: [usize; 2]) -> FlexTensor {
-    // `[cout, cin]` is `w`'s shape, as in the other weight transforms.
-    let u = transform_rows(w, [cout, cin], false);
+/// (the GEMM packs its operands either way). `w` may be any strided view, e.g. the k-major
+/// `conv_k3::inference_layout` of a sampling network, which is read in place.
+pub(crate) fn weight_transform(w: &FlexTensor) -> FlexTensor {
+    let [cout, cin] = weight_dims(w);
+    let u = transform_rows(w, false);
     view(
         &u,
         &[N, cin, cout],
@@ -100,21 +101,33 @@ pub(crate) fn weight_transform(w: &[f32], [cout, cin]: [usize; 2]) -> FlexTensor
 
 /// `U' [6, Cout, Cin]` of the transposed convolution (`Cout → Cin`, the ∂x of a convolution with
 /// `w [Cout, Cin, 3]`), whose taps are `W'_k = W_{2−k}ᵀ`: `U'[l, o, i] = Σ_k G[l, k] · w[o, i, 2 − k]`.
-pub(crate) fn weight_transform_transposed(w: &[f32], [cout, cin]: [usize; 2]) -> FlexTensor {
-    transform_rows(w, [cout, cin], true)
+pub(crate) fn weight_transform_transposed(w: &FlexTensor) -> FlexTensor {
+    transform_rows(w, true)
 }
 
-/// `[6, Cout, Cin]`: `Σ_k G[l, k] · w[o, i, k]` (taps reversed if `flip`), filled in `w`'s order.
-fn transform_rows(w: &[f32], [cout, cin]: [usize; 2], flip: bool) -> FlexTensor {
+/// `[Cout, Cin]` of a `[Cout, Cin, 3]` weight.
+fn weight_dims(w: &FlexTensor) -> [usize; 2] {
+    let s = w.layout().shape();
+    [s[0], s[1]]
+}
+
+/// `[6, Cout, Cin]`: `Σ_k G[l, k] · w[o, i, k]` (taps reversed if `flip`), `w` read through its
+/// strides (all non-negative: the stored layout or a transposed view of a k-major buffer).
+fn transform_rows(w: &FlexTensor, flip: bool) -> FlexTensor {
+    let [cout, cin] = weight_dims(w);
+    let layout = w.layout();
+    let stride = |axis: usize| layout.strides()[axis] as usize;
+    let (so, si, sk, at) = (stride(0), stride(1), stride(2), layout.start_offset());
+    let data = w.storage::<f32>();
     let mut u = vec![0.0f32; N * cout * cin];
     u.par_chunks_mut(cin).enumerate().for_each(|(row, out)| {
         let (l, o) = (row / cout, row % cout);
         for (i, v) in out.iter_mut().enumerate() {
-            let t = &w[(o * cin + i) * 3..(o * cin + i + 1) * 3];
+            let tap = |k: usize| data[at + o * so + i * si + k * sk];
             let taps = if flip {
-                [t[2], t[1], t[0]]
+                [tap(2), tap(1), tap(0)]
             } else {
-                [t[0], t[1], t[2]]
+                [tap(0), tap(1), tap(2)]
             };
             *v = transform_taps(l, taps);
         }
@@ -363,7 +376,7 @@ mod tests {
         let tiling = Tiling { b: 1, f: 4, d: 1 };
         assert_eq!(tiling.tiles(), 1);
         let v = input_transform(&frames, tiling, 1);
-        let u = weight_transform(&taps, [1, 1]);
+        let u = weight_transform(&tensor(taps.to_vec(), &[1, 1, 3]));
         let m = products(&v, u, tiling.tiles(), 1);
         let y = output_transform(values(&m), tiling, 1, Some(&[0.125]));
         let padded = [0.0, frames[0], frames[1], frames[2], frames[3], 0.0];
