@@ -118,7 +118,8 @@ pub fn conv_k3_dilated_with(
 /// seen through a transposed view: for the Flex path without autodiff (sampling), that buffer
 /// is im2col's GEMM operand as it lies, so a network prepared once this way
 /// (`UNet::prepared_for_inference`) skips a re-layout per convolution and step. Every other
-/// consumer sees an ordinary `[Cout, Cin, 3]` tensor (the training path copies it back).
+/// consumer sees an ordinary `[Cout, Cin, 3]` tensor (Winograd's weight transforms read it
+/// through its strides; im2col with autodiff copies it back).
 pub fn inference_layout(weight: Tensor<3>) -> Tensor<3> {
     let device = weight.device();
     let k_major = Tensor::<3>::from_data(weight.permute([2, 1, 0]).into_data(), &device);
@@ -622,7 +623,8 @@ mod tests {
     }
 
     /// A weight in `inference_layout` gives the same convolution on every path (plain Flex
-    /// reads it in place on im2col; Winograd and autodiff copy it back), and its values read
+    /// reads it in place on im2col, Winograd through its strides, im2col with autodiff copies it
+    /// back), and its values read
     /// back unchanged.
     #[test]
     fn the_inference_layout_changes_storage_not_values() {
