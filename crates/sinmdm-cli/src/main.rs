@@ -18,6 +18,8 @@ use clap::Parser;
 use std::process::ExitCode;
 
 fn main() -> ExitCode {
+    // Before any tensor or thread pool: training reuses its freed memory (allocator.rs).
+    sinmdm_model::allocator::keep_freed_memory();
     let cli = args::Cli::parse();
     match commands::run(cli.command) {
         Ok(()) => ExitCode::SUCCESS,

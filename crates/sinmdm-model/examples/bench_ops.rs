@@ -34,6 +34,7 @@ fn rnd<const D: usize>(shape: [usize; D], dev: &Device) -> Tensor<D> {
 }
 
 fn main() {
+    sinmdm_model::allocator::keep_freed_memory();
     let args = numeric_args();
     let (b, f, c) = (
         *args.first().unwrap_or(&64),

@@ -22,6 +22,7 @@ fn time(name: &str, iters: usize, mut f: impl FnMut()) {
 }
 
 fn main() {
+    sinmdm_model::allocator::keep_freed_memory();
     let args: Vec<usize> = std::env::args()
         .skip(1)
         .filter_map(|a| a.parse().ok())

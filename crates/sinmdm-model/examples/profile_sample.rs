@@ -13,6 +13,7 @@ mod common;
 use common::{cpu_ms, numeric_args};
 
 fn main() {
+    sinmdm_model::allocator::keep_freed_memory();
     let args = numeric_args();
     let arg = |i: usize, d: usize| *args.get(i).unwrap_or(&d);
     let (b, f, c, w, iters) = (

@@ -33,6 +33,7 @@ fn timed<T>(phase: &mut Phase, f: impl FnOnce() -> T) -> T {
 }
 
 fn main() {
+    sinmdm_model::allocator::keep_freed_memory();
     let args = numeric_args();
     let arg = |i: usize, d: usize| *args.get(i).unwrap_or(&d);
     let (b, f, c, w, iters) = (arg(0, 64), arg(1, 128), arg(2, 174), arg(3, 256), arg(4, 3));

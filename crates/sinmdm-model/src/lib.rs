@@ -6,6 +6,7 @@
 //! CPU) is the default, wgpu and cuda are opt-in cargo features.
 
 pub mod adamw;
+pub mod allocator;
 mod channels_last;
 pub mod config;
 pub mod device;
