@@ -50,7 +50,7 @@ mod fast {
     use rayon::prelude::*;
 
     use crate::kernels::bridge::{self, Placement};
-    use crate::kernels::flex_buf::{contiguous, tensor, values};
+    use crate::kernels::flex_buf::{contiguous, tensor, values, zeros};
 
     /// Elements per parallel task.
     const CHUNK: usize = 16 * 1024;
@@ -86,7 +86,7 @@ mod fast {
 
         /// `v · factor(i)` for every element, in parallel.
         pub(super) fn apply(&self, v: &[f32]) -> Vec<f32> {
-            let mut out = vec![0.0f32; v.len()];
+            let mut out = zeros(v.len());
             out.par_chunks_mut(CHUNK)
                 .zip(v.par_chunks(CHUNK))
                 .enumerate()

@@ -60,10 +60,24 @@ pub(crate) fn reshape(t: FlexTensor, shape: &[usize]) -> FlexTensor {
     t.with_layout(Layout::contiguous(Shape::from(shape.to_vec())))
 }
 
+/// `n` zeros, written by the rayon pool when `n` is large. `vec![0.0; n]` is one serial memset
+/// on the autodiff graph's thread while the other cores wait: once glibc keeps freed memory
+/// (`allocator.rs`), calloc clears every reused block itself, 4 % of a paper step's CPU.
+pub(crate) fn zeros(n: usize) -> Vec<f32> {
+    // Below 1 MiB the pool's wake-up costs more than the memset.
+    const PARALLEL_FROM: usize = 1 << 18;
+    if n < PARALLEL_FROM {
+        return vec![0.0; n];
+    }
+    let mut v = Vec::with_capacity(n);
+    v.par_extend(rayon::iter::repeat_n(0.0f32, n));
+    v
+}
+
 /// Copies `x [B, F, C]` (contiguous values) into `[B, F + 2·pad, C]` with `pad` zero rows before
 /// and after every sequence.
 pub(crate) fn pad_time(x: &[f32], b: usize, f: usize, c: usize, pad: usize) -> Vec<f32> {
-    let mut out = vec![0.0f32; b * (f + 2 * pad) * c];
+    let mut out = zeros(b * (f + 2 * pad) * c);
     out.par_chunks_mut((f + 2 * pad) * c)
         .zip(x.par_chunks(f * c))
         .for_each(|(dst, src)| dst[pad * c..(f + pad) * c].copy_from_slice(src));
@@ -74,7 +88,7 @@ pub(crate) fn pad_time(x: &[f32], b: usize, f: usize, c: usize, pad: usize) -> V
 /// frames of padding, for `x [B, F, C]` (contiguous values): row `b·F + t` is
 /// `[x[b, t−d] | x[b, t] | x[b, t+d]]`, zero where the frame falls outside the sequence.
 pub(crate) fn im2col_k3(x: &[f32], b: usize, f: usize, c: usize, d: usize) -> Vec<f32> {
-    let mut out = vec![0.0f32; b * f * 3 * c];
+    let mut out = zeros(b * f * 3 * c);
     out.par_chunks_mut(f * 3 * c)
         .zip(x.par_chunks(f * c))
         .for_each(|(dst, src)| {
@@ -141,4 +155,32 @@ pub(crate) fn column_sums(x: &[f32], cols: usize) -> Vec<f32> {
         }
     }
     total.into_iter().map(|v| v as f32).collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn zeros_are_zero_on_both_paths() {
+        // Fill, free and ask again so the parallel path gets a reused (dirty) block.
+        drop(vec![7.0f32; 3 << 18]);
+        for n in [0, 5, (1 << 18) - 1, 1 << 18, (3 << 18) + 11] {
+            let z = zeros(n);
+            assert_eq!(z.len(), n);
+            assert!(z.iter().all(|&v| v == 0.0), "n = {n}");
+        }
+    }
+
+    #[test]
+    fn pad_time_pads_with_zeros() {
+        // Two sequences of 3 frames, 2 channels, 1 frame of padding each side.
+        let x: Vec<f32> = (1..=12).map(|v| v as f32).collect();
+        let p = pad_time(&x, 2, 3, 2, 1);
+        let want = [
+            0., 0., 1., 2., 3., 4., 5., 6., 0., 0., //
+            0., 0., 7., 8., 9., 10., 11., 12., 0., 0.,
+        ];
+        assert_eq!(p, want);
+    }
 }

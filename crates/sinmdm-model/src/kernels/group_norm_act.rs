@@ -93,7 +93,7 @@ mod fast {
 
     use crate::kernels::bridge::{self, Placement};
     use crate::kernels::fast_math::{silu, silu_grad};
-    use crate::kernels::flex_buf::{contiguous, tensor, values};
+    use crate::kernels::flex_buf::{contiguous, tensor, values, zeros};
 
     /// The fast path, or None if the tensors are not all on Flex.
     pub(super) fn group_norm_act(
@@ -297,7 +297,7 @@ mod fast {
             .collect();
         let mean: Vec<f32> = stats.iter().flat_map(|(m, _)| m.iter().copied()).collect();
         let rstd: Vec<f32> = stats.iter().flat_map(|(_, r)| r.iter().copied()).collect();
-        let mut y = vec![0f32; b * f * c];
+        let mut y = zeros(b * f * c);
         y.par_chunks_mut(f * c)
             .zip(xv.par_chunks(f * c))
             .enumerate()
@@ -343,7 +343,7 @@ mod fast {
         let (gyv, xv) = (values(&gy), values(&saved.x));
         let (sv, tv) = (values(&saved.scale), values(&saved.shift));
         let act = saved.spec.activation;
-        let mut gx = vec![0f32; b * f * c];
+        let mut gx = zeros(b * f * c);
         let per_seq: Vec<(Vec<f32>, Vec<f32>)> = gx
             .par_chunks_mut(f * c)
             .zip(xv.par_chunks(f * c).zip(gyv.par_chunks(f * c)))

@@ -88,7 +88,7 @@ mod fast {
 
     use crate::kernels::bridge::{self, Placement};
     use crate::kernels::fast_math::exp;
-    use crate::kernels::flex_buf::{contiguous, tensor, values};
+    use crate::kernels::flex_buf::{contiguous, tensor, values, zeros};
 
     /// The fast path, or None if the tensors are not all on Flex.
     pub(super) fn window_attention(
@@ -154,8 +154,8 @@ mod fast {
         let width = dims.width();
         let d = c / h;
         let (vsv, rpev) = (values(&vs), values(&rpe));
-        let mut w = vec![0f32; b * f * h * WINDOW];
-        let mut o = vec![0f32; b * f * c];
+        let mut w = zeros(b * f * h * WINDOW);
+        let mut o = zeros(b * f * c);
         o.par_chunks_mut(f * c)
             .zip(w.par_chunks_mut(f * h * WINDOW))
             .zip(vsv.par_chunks(f * width))
@@ -205,7 +205,7 @@ mod fast {
         let d = c / h;
         let go = contiguous(go);
         let (gov, vsv) = (values(&go), values(&saved.vs));
-        let mut gvs = vec![0f32; b * f * width];
+        let mut gvs = zeros(b * f * width);
         let partial: Vec<Vec<f64>> = gvs
             .par_chunks_mut(f * width)
             .zip(vsv.par_chunks(f * width))

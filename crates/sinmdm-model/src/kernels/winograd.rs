@@ -28,7 +28,7 @@
 use burn_flex::FlexTensor;
 use rayon::prelude::*;
 
-use crate::kernels::flex_buf::{contiguous, tensor, values, view};
+use crate::kernels::flex_buf::{contiguous, tensor, values, view, zeros};
 use crate::kernels::gemm::matmul;
 
 /// Outputs per tile (the 4 of F(4, 3)).
@@ -173,7 +173,7 @@ where
 {
     let f = tiling.f;
     let zero = vec![0.0f32; c];
-    let mut buf = vec![0.0f32; tiling.tiles() * N * c];
+    let mut buf = zeros(tiling.tiles() * N * c);
     buf.par_chunks_mut(N * c).enumerate().for_each(|(n, out)| {
         let (seq, t0) = tiling.locate(n);
         let row = |t: Option<usize>| -> &[f32] {
@@ -203,7 +203,7 @@ fn output_transform(m: &[f32], tiling: Tiling, cout: usize, bias: Option<&[f32]>
     let tiles = tiling.tiles();
     let zero = vec![0.0f32; cout];
     let bias = bias.unwrap_or(&zero);
-    let mut y = vec![0.0f32; tiling.b * f * cout];
+    let mut y = zeros(tiling.b * f * cout);
     y.par_chunks_mut(f * cout)
         .enumerate()
         .for_each(|(seq, ys)| {
