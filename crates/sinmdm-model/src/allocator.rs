@@ -2,22 +2,23 @@
 //! memory the network frees so the next step reuses it.
 //!
 //! A training step allocates and frees the same few hundred MiB of large tensors every time
-//! (activations, Winograd planes, GEMM outputs of 1–25 MiB at the paper shape). By default glibc
+//! (activations, Winograd planes, GEMM outputs of 1–24 MiB at the paper shape). By default glibc
 //! serves such blocks from fresh `mmap`s or from per-thread heaps it unmaps when they empty, and
 //! hands free memory at the top of a heap back to the kernel, so every step faults its buffers in
-//! again, each page zeroed by the kernel: about 50,000 page faults per paper step, 7–8 % of its
+//! again, each page zeroed by the kernel: about 40,000 page faults per paper step, 7–8 % of its
 //! CPU samples (`perf`, profile_step). With the settings below the step reuses its own memory:
-//! page faults over a 4-step paper run fall by 62 %, the median step by 6 % (five alternating
-//! pairs, `SINMDM_KEEP_FREED=0` against the default: three 6–12 % faster, two even), and peak
-//! RSS is 2–3 % lower, at the paper shape and the fast preset's.
+//! page faults over a warm-up and 4 paper steps fall from 275–368 k to 112–119 k, the median
+//! step by 6 % (five alternating pairs, `SINMDM_KEEP_FREED=0` against the default: three 6–12 %
+//! faster, two even), and peak RSS over 40 paper steps is 472 MiB against 720 MiB
+//! (`sinmdm bench step ... --iters 40`).
 //!
 //! These are process-wide, so the library never sets them itself: the `sinmdm` binary, the
 //! benches and the profiling examples call [`keep_freed_memory`] first thing. A game engine that
 //! embeds the crates keeps its own allocator policy.
 
 /// The largest block glibc may serve from its heap rather than `mmap` (its maximum on 64-bit:
-/// half of `HEAP_MAX_SIZE`). The paper shape's largest tensor, a Winograd plane set of the
-/// 512-channel convolution, is 25 MiB.
+/// half of `HEAP_MAX_SIZE`). The paper shape's largest tensor, the Winograd planes of the
+/// 512-channel convolution (2,048 tiles × 6 × 512 f32), is 24 MiB.
 #[cfg(all(target_os = "linux", target_env = "gnu"))]
 const MMAP_THRESHOLD: i32 = 32 << 20;
 
@@ -37,6 +38,8 @@ pub enum AllocatorPolicy {
     OptedOut,
     /// Not glibc (musl, macOS, Windows): nothing to set.
     Unchanged,
+    /// glibc refused a setting (the ones before it in [`keep_freed_memory`]'s list stay set).
+    Refused,
 }
 
 /// Tells glibc's malloc to keep freed memory for reuse: blocks up to 32 MiB come from the heap,
@@ -73,10 +76,10 @@ mod glibc {
             (libc::M_ARENA_MAX, 1),
         ];
         for (param, value) in settings {
-            // SAFETY: mallopt takes two integers and only changes malloc's own parameters; it is
-            // thread-safe (it takes each arena's lock) and rejects values out of range (returns 0).
+            // SAFETY: mallopt takes two integers and only changes malloc's own parameters; glibc
+            // serialises it with the main arena's lock and refuses values out of range (returns 0).
             if unsafe { libc::mallopt(param, value) } == 0 {
-                return AllocatorPolicy::Unchanged;
+                return AllocatorPolicy::Refused;
             }
         }
         AllocatorPolicy::KeepFreed
@@ -92,30 +95,4 @@ mod glibc {
     }
 }
 
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn glibc_accepts_the_settings() {
-        let policy = keep_freed_memory();
-        if std::env::var("GLIBC_TUNABLES").is_ok_and(|t| t.contains("malloc")) {
-            assert_eq!(policy, AllocatorPolicy::UserTunables);
-        } else if std::env::var("SINMDM_KEEP_FREED").is_ok_and(|v| v.trim() == "0") {
-            assert_eq!(policy, AllocatorPolicy::OptedOut);
-        } else if cfg!(all(target_os = "linux", target_env = "gnu")) {
-            assert_eq!(policy, AllocatorPolicy::KeepFreed);
-        } else {
-            assert_eq!(policy, AllocatorPolicy::Unchanged);
-        }
-        // Memory still works, large blocks included, and a block freed and asked for again
-        // comes back usable.
-        for _ in 0..3 {
-            let v = vec![1.5f32; 10 << 20];
-            assert_eq!(
-                v.iter().map(|&x| f64::from(x)).sum::<f64>(),
-                1.5 * (10 << 20) as f64
-            );
-        }
-    }
-}
+// Tested in tests/allocator.rs: the settings act on the whole process, so the test owns one.

@@ -624,8 +624,7 @@ mod tests {
 
     /// A weight in `inference_layout` gives the same convolution on every path (plain Flex
     /// reads it in place on im2col, Winograd through its strides, im2col with autodiff copies it
-    /// back), and its values read
-    /// back unchanged.
+    /// back), and its values read back unchanged.
     #[test]
     fn the_inference_layout_changes_storage_not_values() {
         for (dev, shape) in [
