@@ -199,12 +199,48 @@ fn update(p: &mut [f32], g: &[f32], s: &mut State, lr: f64, hyper: (f32, f32, f3
     let (c1, c2) = (1.0 - b1.powi(t), 1.0 - b2.powi(t));
     let decay = (1.0 - lr * f64::from(wd)) as f32;
     let lr = lr as f32;
-    for (((p, &g), m), v) in p.iter_mut().zip(g).zip(&mut s.m).zip(&mut s.v) {
-        *m = *m * b1 + g * f1;
-        *v = *v * b2 + (g * g) * f2;
-        let delta = (*m / c1) / ((*v / c2).sqrt() + eps);
-        let decayed = if wd == 0.0 { *p } else { *p * decay };
-        *p = decayed - delta * lr;
+    let coefs = Coefs {
+        b1,
+        b2,
+        f1,
+        f2,
+        c1,
+        c2,
+        eps,
+        decay: (wd != 0.0).then_some(decay),
+        lr,
+    };
+    apply_update(p, g, &mut s.m, &mut s.v, coefs);
+}
+
+/// The constants of one tensor's update.
+#[derive(Clone, Copy)]
+struct Coefs {
+    b1: f32,
+    b2: f32,
+    f1: f32,
+    f2: f32,
+    c1: f32,
+    c2: f32,
+    eps: f32,
+    /// The weight-decay factor, if any.
+    decay: Option<f32>,
+    lr: f32,
+}
+
+/// The element-wise update (vectorised for the CPU it runs on: the same IEEE operations on
+/// any of them, so the same result).
+#[multiversion::multiversion(targets("x86_64+avx2+fma"))]
+fn apply_update(p: &mut [f32], g: &[f32], m: &mut [f32], v: &mut [f32], k: Coefs) {
+    for (((p, &g), m), v) in p.iter_mut().zip(g).zip(m).zip(v) {
+        *m = *m * k.b1 + g * k.f1;
+        *v = *v * k.b2 + (g * g) * k.f2;
+        let delta = (*m / k.c1) / ((*v / k.c2).sqrt() + k.eps);
+        let decayed = match k.decay {
+            None => *p,
+            Some(decay) => *p * decay,
+        };
+        *p = decayed - delta * k.lr;
     }
 }
 

@@ -70,11 +70,7 @@ impl Ema {
             .par_iter_mut()
             .zip(weights)
             .filter(|(avg, cur)| avg.len() == cur.len())
-            .for_each(|(avg, cur)| {
-                for (a, &p) in avg.iter_mut().zip(cur) {
-                    *a = d * *a + (1.0 - d) * p;
-                }
-            });
+            .for_each(|(avg, cur)| blend(avg, cur, d));
     }
 
     /// `model` with its weights replaced by the average.
@@ -126,6 +122,14 @@ impl Ema {
             .map(|&n| floats.by_ref().take(n).collect())
             .collect();
         Ok(Self { decay, values })
+    }
+}
+
+/// `avg ← d·avg + (1 − d)·cur`, vectorised for the CPU it runs on (the same result on any).
+#[multiversion::multiversion(targets("x86_64+avx2+fma"))]
+fn blend(avg: &mut [f32], cur: &[f32], d: f32) {
+    for (a, &p) in avg.iter_mut().zip(cur) {
+        *a = d * *a + (1.0 - d) * p;
     }
 }
 

@@ -114,23 +114,30 @@ pub(crate) fn add_rows(y: &mut [f32], bias: &[f32], residual: Option<&[f32]>) {
         .enumerate()
         .for_each(|(task, rows)| {
             let start = task * ROWS_PER_TASK * c;
-            match residual.map(|r| &r[start..start + rows.len()]) {
-                Some(res) => {
-                    for (row, r) in rows.chunks_exact_mut(c).zip(res.chunks_exact(c)) {
-                        for ((v, &b), &rv) in row.iter_mut().zip(bias).zip(r) {
-                            *v += b + rv;
-                        }
-                    }
-                }
-                None => {
-                    for row in rows.chunks_exact_mut(c) {
-                        for (v, &b) in row.iter_mut().zip(bias) {
-                            *v += b;
-                        }
-                    }
+            add_to_rows(rows, bias, residual.map(|r| &r[start..start + rows.len()]));
+        });
+}
+
+/// [`add_rows`] over one block of rows.
+#[multiversion::multiversion(targets("x86_64+avx2+fma"))]
+fn add_to_rows(rows: &mut [f32], bias: &[f32], residual: Option<&[f32]>) {
+    let c = bias.len();
+    match residual {
+        Some(res) => {
+            for (row, r) in rows.chunks_exact_mut(c).zip(res.chunks_exact(c)) {
+                for ((v, &b), &rv) in row.iter_mut().zip(bias).zip(r) {
+                    *v += b + rv;
                 }
             }
-        });
+        }
+        None => {
+            for row in rows.chunks_exact_mut(c) {
+                for (v, &b) in row.iter_mut().zip(bias) {
+                    *v += b;
+                }
+            }
+        }
+    }
 }
 
 /// Column sums of a row-major `[rows, cols]` matrix, in f64 partial sums per chunk of rows.
@@ -140,11 +147,7 @@ pub(crate) fn column_sums(x: &[f32], cols: usize) -> Vec<f32> {
         .par_chunks(ROWS_PER_TASK * cols)
         .map(|chunk| {
             let mut acc = vec![0.0f32; cols];
-            for row in chunk.chunks_exact(cols) {
-                for (a, &v) in acc.iter_mut().zip(row) {
-                    *a += v;
-                }
-            }
+            sum_rows_into(&mut acc, chunk);
             acc.into_iter().map(f64::from).collect()
         })
         .collect();
@@ -155,6 +158,16 @@ pub(crate) fn column_sums(x: &[f32], cols: usize) -> Vec<f32> {
         }
     }
     total.into_iter().map(|v| v as f32).collect()
+}
+
+/// `acc[j] += Σ_rows x[row, j]` in f32, rows in order.
+#[multiversion::multiversion(targets("x86_64+avx2+fma"))]
+fn sum_rows_into(acc: &mut [f32], x: &[f32]) {
+    for row in x.chunks_exact(acc.len()) {
+        for (a, &v) in acc.iter_mut().zip(row) {
+            *a += v;
+        }
+    }
 }
 
 #[cfg(test)]

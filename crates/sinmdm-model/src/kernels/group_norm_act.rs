@@ -89,6 +89,7 @@ mod fast {
     use burn_autodiff::grads::Gradients;
     use burn_autodiff::ops::{Backward, Ops, OpsKind};
     use burn_flex::{Flex, FlexTensor};
+    use multiversion::multiversion;
     use rayon::prelude::*;
 
     use crate::kernels::bridge::{self, Placement};
@@ -149,7 +150,12 @@ mod fast {
         }
     }
 
+    /// Frames per task of the output pass: one sequence (a sampling batch of one) still
+    /// spreads over every thread.
+    const ROWS_PER_TASK: usize = 32;
+
     /// Per-group mean and 1/√(var + eps) of one sequence `xb [F, C]` (two-pass variance).
+    #[multiversion(targets("x86_64+avx2+fma"))]
     fn sequence_stats(xb: &[f32], c: usize, groups: usize, eps: f64) -> (Vec<f32>, Vec<f32>) {
         let cg = c / groups;
         let count = (xb.len() / c * cg) as f64;
@@ -196,11 +202,12 @@ mod fast {
 
     /// Backward pass A over one sequence: writes gz = ∂y/∂z·gy into `gz` and returns the
     /// per-channel Σ_t gz·n and Σ_t gz.
-    fn grad_pass_a<const SILU: bool>(
+    #[multiversion(targets("x86_64+avx2+fma"))]
+    fn grad_pass_a<'k, const SILU: bool>(
         gz: &mut [f32],
         xb: &[f32],
         gyb: &[f32],
-        k: &ChannelCoefs<'_>,
+        k: &ChannelCoefs<'k>,
     ) -> (Vec<f64>, Vec<f64>) {
         let c = k.mean.len();
         let (m, r, a, d) = (&k.mean[..c], &k.rstd[..c], &k.a[..c], &k.d[..c]);
@@ -239,10 +246,11 @@ mod fast {
     }
 
     /// Backward pass B: gx = rstd·(gz·scale − k1 − n·k2), in place over `gz`.
-    fn grad_pass_b(
+    #[multiversion(targets("x86_64+avx2+fma"))]
+    fn grad_pass_b<'k>(
         g: &mut [f32],
         xb: &[f32],
-        k: &ChannelCoefs<'_>,
+        k: &ChannelCoefs<'k>,
         scale: &[f32],
         k1: &[f32],
         k2: &[f32],
@@ -272,6 +280,28 @@ mod fast {
         (m, r)
     }
 
+    /// `y = act(x·a + d)` over whole rows of `c = a.len()` channels.
+    #[multiversion(targets("x86_64+avx2+fma"))]
+    fn normalise_rows(y: &mut [f32], x: &[f32], a: &[f32], d: &[f32], act: Activation) {
+        let c = a.len();
+        let d = &d[..c];
+        for (yr, xr) in y.chunks_exact_mut(c).zip(x.chunks_exact(c)) {
+            let (yr, xr) = (&mut yr[..c], &xr[..c]);
+            match act {
+                Activation::Identity => {
+                    for ch in 0..c {
+                        yr[ch] = xr[ch] * a[ch] + d[ch];
+                    }
+                }
+                Activation::Silu => {
+                    for ch in 0..c {
+                        yr[ch] = silu(xr[ch] * a[ch] + d[ch]);
+                    }
+                }
+            }
+        }
+    }
+
     fn forward(
         x: FlexTensor,
         scale: FlexTensor,
@@ -297,29 +327,23 @@ mod fast {
             .collect();
         let mean: Vec<f32> = stats.iter().flat_map(|(m, _)| m.iter().copied()).collect();
         let rstd: Vec<f32> = stats.iter().flat_map(|(_, r)| r.iter().copied()).collect();
+        // z = x·a + d per sequence, with a = rstd·scale, d = shift − mean·a.
+        let coefs: Vec<(Vec<f32>, Vec<f32>)> = (0..b)
+            .map(|bi| {
+                let (m, r) = per_channel(&mean, &rstd, bi, c, g);
+                let a: Vec<f32> = (0..c).map(|ch| r[ch] * sv[bi * c + ch]).collect();
+                let d: Vec<f32> = (0..c).map(|ch| tv[bi * c + ch] - m[ch] * a[ch]).collect();
+                (a, d)
+            })
+            .collect();
         let mut y = zeros(b * f * c);
         y.par_chunks_mut(f * c)
             .zip(xv.par_chunks(f * c))
-            .enumerate()
-            .for_each(|(bi, (yb, xb))| {
-                let (m, r) = per_channel(&mean, &rstd, bi, c, g);
-                // z = x·a + d with a = rstd·scale, d = shift − mean·a.
-                let a: Vec<f32> = (0..c).map(|ch| r[ch] * sv[bi * c + ch]).collect();
-                let d: Vec<f32> = (0..c).map(|ch| tv[bi * c + ch] - m[ch] * a[ch]).collect();
-                for (yr, xr) in yb.chunks_exact_mut(c).zip(xb.chunks_exact(c)) {
-                    match spec.activation {
-                        Activation::Identity => {
-                            for (((o, &v), &a), &d) in yr.iter_mut().zip(xr).zip(&a).zip(&d) {
-                                *o = v * a + d;
-                            }
-                        }
-                        Activation::Silu => {
-                            for (((o, &v), &a), &d) in yr.iter_mut().zip(xr).zip(&a).zip(&d) {
-                                *o = silu(v * a + d);
-                            }
-                        }
-                    }
-                }
+            .zip(&coefs)
+            .for_each(|((yb, xb), (a, d))| {
+                yb.par_chunks_mut(ROWS_PER_TASK * c)
+                    .zip(xb.par_chunks(ROWS_PER_TASK * c))
+                    .for_each(|(yr, xr)| normalise_rows(yr, xr, a, d, spec.activation));
             });
         let saved = Saved {
             dims,
@@ -460,6 +484,8 @@ mod tests {
             (2, 5, 8, 4, Activation::Silu),
             (3, 7, 64, 32, Activation::Identity),
             (1, 1, 6, 2, Activation::Silu),
+            // One sequence of 3 output tasks, the last one short (ROWS_PER_TASK = 32).
+            (1, 75, 16, 4, Activation::Silu),
         ] {
             // An offset mean and a large scale exercise the variance computation.
             let x = random([b, f, c], &dev) * 3.0 + 5.0;

@@ -84,6 +84,7 @@ mod fast {
     use burn_autodiff::grads::Gradients;
     use burn_autodiff::ops::{Backward, Ops, OpsKind};
     use burn_flex::{Flex, FlexTensor};
+    use multiversion::multiversion;
     use rayon::prelude::*;
 
     use crate::kernels::bridge::{self, Placement};
@@ -140,6 +141,61 @@ mod fast {
         (t + k).checked_sub(1).filter(|&s| s < f)
     }
 
+    /// Output frames per task of the forward pass: one sequence (a sampling batch of one)
+    /// still spreads over every thread.
+    const ROWS_PER_TASK: usize = 32;
+
+    /// Output rows `t0..` of one sequence: the window weights into `wrows` (`[rows, H, 3]`) and
+    /// the weighted values into `orows` (`[rows, C]`, zeroed), from the sequence's `vsb`.
+    #[multiversion(targets("x86_64+avx2+fma"))]
+    fn attend_rows(
+        orows: &mut [f32],
+        wrows: &mut [f32],
+        vsb: &[f32],
+        rpev: &[f32],
+        t0: usize,
+        dims: Dims,
+    ) {
+        let Dims { f, c, h, .. } = dims;
+        let width = dims.width();
+        let d = c / h;
+        for (i, orow) in orows.chunks_exact_mut(c).enumerate() {
+            let t = t0 + i;
+            let wt_row = &mut wrows[i * h * WINDOW..(i + 1) * h * WINDOW];
+            for hi in 0..h {
+                let mut logits = [f32::NEG_INFINITY; WINDOW];
+                for (k, l) in logits.iter_mut().enumerate() {
+                    if let Some(src) = source(t, k, f) {
+                        *l = vsb[src * width + c + hi] + rpev[hi * WINDOW + k];
+                    }
+                }
+                let max = logits.iter().copied().fold(f32::NEG_INFINITY, f32::max);
+                let mut e = [0f32; WINDOW];
+                for k in 0..WINDOW {
+                    if source(t, k, f).is_some() {
+                        e[k] = exp(logits[k] - max);
+                    }
+                }
+                let den = e[0] + e[1] + e[2];
+                let wt = &mut wt_row[hi * WINDOW..(hi + 1) * WINDOW];
+                for k in 0..WINDOW {
+                    wt[k] = e[k] / den;
+                }
+            }
+            for k in 0..WINDOW {
+                let Some(src) = source(t, k, f) else { continue };
+                let vrow = &vsb[src * width..src * width + c];
+                for hi in 0..h {
+                    let wk = wt_row[hi * WINDOW + k];
+                    let range = hi * d..(hi + 1) * d;
+                    for (acc, &v) in orow[range.clone()].iter_mut().zip(&vrow[range]) {
+                        *acc += wk * v;
+                    }
+                }
+            }
+        }
+    }
+
     fn forward(vs: FlexTensor, rpe: FlexTensor, heads: usize) -> (FlexTensor, Saved) {
         let vs = contiguous(vs);
         let rpe = contiguous(rpe);
@@ -152,7 +208,6 @@ mod fast {
         };
         let Dims { b, f, c, h } = dims;
         let width = dims.width();
-        let d = c / h;
         let (vsv, rpev) = (values(&vs), values(&rpe));
         let mut w = zeros(b * f * h * WINDOW);
         let mut o = zeros(b * f * c);
@@ -160,49 +215,66 @@ mod fast {
             .zip(w.par_chunks_mut(f * h * WINDOW))
             .zip(vsv.par_chunks(f * width))
             .for_each(|((ob, wb), vsb)| {
-                for t in 0..f {
-                    for hi in 0..h {
-                        let mut logits = [f32::NEG_INFINITY; WINDOW];
-                        for (k, l) in logits.iter_mut().enumerate() {
-                            if let Some(src) = source(t, k, f) {
-                                *l = vsb[src * width + c + hi] + rpev[hi * WINDOW + k];
-                            }
-                        }
-                        let max = logits.iter().copied().fold(f32::NEG_INFINITY, f32::max);
-                        let mut e = [0f32; WINDOW];
-                        for k in 0..WINDOW {
-                            if source(t, k, f).is_some() {
-                                e[k] = exp(logits[k] - max);
-                            }
-                        }
-                        let den = e[0] + e[1] + e[2];
-                        let wt = &mut wb[(t * h + hi) * WINDOW..(t * h + hi + 1) * WINDOW];
-                        for k in 0..WINDOW {
-                            wt[k] = e[k] / den;
-                        }
-                    }
-                    let orow = &mut ob[t * c..(t + 1) * c];
-                    for k in 0..WINDOW {
-                        let Some(src) = source(t, k, f) else { continue };
-                        let vrow = &vsb[src * width..src * width + c];
-                        for hi in 0..h {
-                            let wk = wb[(t * h + hi) * WINDOW + k];
-                            let range = hi * d..(hi + 1) * d;
-                            for (acc, &v) in orow[range.clone()].iter_mut().zip(&vrow[range]) {
-                                *acc += wk * v;
-                            }
-                        }
-                    }
-                }
+                ob.par_chunks_mut(ROWS_PER_TASK * c)
+                    .zip(wb.par_chunks_mut(ROWS_PER_TASK * h * WINDOW))
+                    .enumerate()
+                    .for_each(|(j, (orows, wrows))| {
+                        attend_rows(orows, wrows, vsb, rpev, j * ROWS_PER_TASK, dims);
+                    });
             });
         (tensor(o, &[b, f, c]), Saved { dims, vs, w })
+    }
+
+    /// One sequence's ∂vs (accumulated into `gb`) and its ∂rpe `[H · 3]` partial sums.
+    #[multiversion(targets("x86_64+avx2+fma"))]
+    fn attend_sequence_grad(
+        gb: &mut [f32],
+        vsb: &[f32],
+        gob: &[f32],
+        wb: &[f32],
+        dims: Dims,
+    ) -> Vec<f64> {
+        let Dims { f, c, h, .. } = dims;
+        let width = dims.width();
+        let d = c / h;
+        let mut grpe = vec![0f64; h * WINDOW];
+        for t in 0..f {
+            let gorow = &gob[t * c..(t + 1) * c];
+            for hi in 0..h {
+                let range = hi * d..(hi + 1) * d;
+                let wt = &wb[(t * h + hi) * WINDOW..(t * h + hi + 1) * WINDOW];
+                let mut dw = [0f32; WINDOW];
+                for (k, dwk) in dw.iter_mut().enumerate() {
+                    if let Some(src) = source(t, k, f) {
+                        let vrow = &vsb[src * width + range.start..src * width + range.end];
+                        *dwk = gorow[range.clone()]
+                            .iter()
+                            .zip(vrow)
+                            .map(|(a, b)| a * b)
+                            .sum();
+                    }
+                }
+                let mean = wt[0] * dw[0] + wt[1] * dw[1] + wt[2] * dw[2];
+                for k in 0..WINDOW {
+                    let Some(src) = source(t, k, f) else { continue };
+                    let dl = wt[k] * (dw[k] - mean);
+                    gb[src * width + c + hi] += dl;
+                    grpe[hi * WINDOW + k] += f64::from(dl);
+                    let wk = wt[k];
+                    let gv = &mut gb[src * width + range.start..src * width + range.end];
+                    for (g, &go) in gv.iter_mut().zip(&gorow[range.clone()]) {
+                        *g += wk * go;
+                    }
+                }
+            }
+        }
+        grpe
     }
 
     /// Gradients of (vs, rpe).
     fn backward(saved: &Saved, go: FlexTensor) -> (FlexTensor, FlexTensor) {
         let Dims { b, f, c, h } = saved.dims;
         let width = saved.dims.width();
-        let d = c / h;
         let go = contiguous(go);
         let (gov, vsv) = (values(&go), values(&saved.vs));
         let mut gvs = zeros(b * f * width);
@@ -213,40 +285,7 @@ mod fast {
                 gov.par_chunks(f * c)
                     .zip(saved.w.par_chunks(f * h * WINDOW)),
             )
-            .map(|((gb, vsb), (gob, wb))| {
-                let mut grpe = vec![0f64; h * WINDOW];
-                for t in 0..f {
-                    let gorow = &gob[t * c..(t + 1) * c];
-                    for hi in 0..h {
-                        let range = hi * d..(hi + 1) * d;
-                        let wt = &wb[(t * h + hi) * WINDOW..(t * h + hi + 1) * WINDOW];
-                        let mut dw = [0f32; WINDOW];
-                        for (k, dwk) in dw.iter_mut().enumerate() {
-                            if let Some(src) = source(t, k, f) {
-                                let vrow = &vsb[src * width + range.start..src * width + range.end];
-                                *dwk = gorow[range.clone()]
-                                    .iter()
-                                    .zip(vrow)
-                                    .map(|(a, b)| a * b)
-                                    .sum();
-                            }
-                        }
-                        let mean = wt[0] * dw[0] + wt[1] * dw[1] + wt[2] * dw[2];
-                        for k in 0..WINDOW {
-                            let Some(src) = source(t, k, f) else { continue };
-                            let dl = wt[k] * (dw[k] - mean);
-                            gb[src * width + c + hi] += dl;
-                            grpe[hi * WINDOW + k] += f64::from(dl);
-                            let wk = wt[k];
-                            let gv = &mut gb[src * width + range.start..src * width + range.end];
-                            for (g, &go) in gv.iter_mut().zip(&gorow[range.clone()]) {
-                                *g += wk * go;
-                            }
-                        }
-                    }
-                }
-                grpe
-            })
+            .map(|((gb, vsb), (gob, wb))| attend_sequence_grad(gb, vsb, gob, wb, saved.dims))
             .collect();
         let mut grpe = vec![0f64; h * WINDOW];
         for p in partial {
@@ -301,7 +340,8 @@ mod tests {
     #[test]
     fn forward_matches_reference() {
         let dev = Device::flex();
-        for (b, f, h, d) in [(2, 5, 2, 4), (1, 1, 1, 3), (3, 2, 4, 8)] {
+        // (1, 70, ..): one sequence split into 3 tasks of rows, the last one short.
+        for (b, f, h, d) in [(2, 5, 2, 4), (1, 1, 1, 3), (3, 2, 4, 8), (1, 70, 2, 4)] {
             let vs = random([b, f, h * d + h], &dev) * 2.0;
             let rpe = random([h, WINDOW], &dev);
             let got = window_attention(vs.clone(), rpe.clone(), h);

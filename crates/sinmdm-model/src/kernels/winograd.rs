@@ -26,6 +26,7 @@
 //! 256 (im2col: ~2e-7), well inside the parity tolerances (tests in `conv_k3.rs`).
 
 use burn_flex::FlexTensor;
+use multiversion::multiversion;
 use rayon::prelude::*;
 
 use crate::kernels::flex_buf::{contiguous, tensor, values, view, zeros};
@@ -85,7 +86,7 @@ impl Tiling {
 }
 
 /// `U [6, Cin, Cout]` of a forward convolution with `w [Cout, Cin, 3]` (PyTorch layout):
-/// `U[l, i, o] = Σ_k G[l, k] · w[o, i, k]`, a transposed view of [`transform_rows`]'s buffer
+/// `U[l, i, o] = Σ_k G[l, k] · w[o, i, k]`, a strided view of [`transform_rows`]'s buffer
 /// (the GEMM packs its operands either way). `w` may be any strided view, e.g. the k-major
 /// `conv_k3::inference_layout` of a sampling network, which is read in place.
 pub(crate) fn weight_transform(w: &FlexTensor) -> FlexTensor {
@@ -94,15 +95,23 @@ pub(crate) fn weight_transform(w: &FlexTensor) -> FlexTensor {
     view(
         &u,
         &[N, cin, cout],
-        &[(cout * cin) as isize, 1, cin as isize],
+        &[cin as isize, 1, (N * cin) as isize],
         0,
     )
 }
 
 /// `U' [6, Cout, Cin]` of the transposed convolution (`Cout → Cin`, the ∂x of a convolution with
-/// `w [Cout, Cin, 3]`), whose taps are `W'_k = W_{2−k}ᵀ`: `U'[l, o, i] = Σ_k G[l, k] · w[o, i, 2 − k]`.
+/// `w [Cout, Cin, 3]`), whose taps are `W'_k = W_{2−k}ᵀ`: `U'[l, o, i] = Σ_k G[l, k] · w[o, i, 2 − k]`
+/// (a strided view of [`transform_rows`]'s buffer).
 pub(crate) fn weight_transform_transposed(w: &FlexTensor) -> FlexTensor {
-    transform_rows(w, true)
+    let [cout, cin] = weight_dims(w);
+    let u = transform_rows(w, true);
+    view(
+        &u,
+        &[N, cout, cin],
+        &[cin as isize, (N * cin) as isize, 1],
+        0,
+    )
 }
 
 /// `[Cout, Cin]` of a `[Cout, Cin, 3]` weight.
@@ -111,34 +120,44 @@ fn weight_dims(w: &FlexTensor) -> [usize; 2] {
     [s[0], s[1]]
 }
 
-/// `[6, Cout, Cin]`: `Σ_k G[l, k] · w[o, i, k]` (taps reversed if `flip`), `w` read through its
-/// strides (all non-negative: the stored layout or a transposed view of a k-major buffer).
+/// `[Cout, 6, Cin]`: `Σ_k G[l, k] · w[o, i, k]` (taps reversed if `flip`) at `[o, l, i]`, `w`
+/// read through its strides (all non-negative: the stored layout or a transposed view of a
+/// k-major buffer). One task per output channel, which reads its taps once for all six rows.
 fn transform_rows(w: &FlexTensor, flip: bool) -> FlexTensor {
     let [cout, cin] = weight_dims(w);
     let layout = w.layout();
     let stride = |axis: usize| layout.strides()[axis] as usize;
     let (so, si, sk, at) = (stride(0), stride(1), stride(2), layout.start_offset());
     let data = w.storage::<f32>();
-    let mut u = vec![0.0f32; N * cout * cin];
-    u.par_chunks_mut(cin).enumerate().for_each(|(row, out)| {
-        let (l, o) = (row / cout, row % cout);
-        for (i, v) in out.iter_mut().enumerate() {
-            let tap = |k: usize| data[at + o * so + i * si + k * sk];
-            let taps = if flip {
-                [tap(2), tap(1), tap(0)]
-            } else {
-                [tap(0), tap(1), tap(2)]
-            };
-            *v = transform_taps(l, taps);
+    let mut u = zeros(cout * N * cin);
+    u.par_chunks_mut(N * cin).enumerate().for_each(|(o, out)| {
+        let base = at + o * so;
+        if si == 3 && sk == 1 {
+            // The stored layout: the channel's taps are one contiguous run.
+            transform_row(out, &data[base..base + 3 * cin], flip);
+        } else {
+            let taps: Vec<f32> = (0..cin)
+                .flat_map(|i| (0..3).map(move |k| data[base + i * si + k * sk]))
+                .collect();
+            transform_row(out, &taps, flip);
         }
     });
-    tensor(u, &[N, cout, cin])
+    tensor(u, &[cout, N, cin])
 }
 
-/// Row `l` of `G` applied to three taps, in f64.
-fn transform_taps(l: usize, taps: [f32; 3]) -> f32 {
-    let [a, b, c] = taps.map(f64::from);
-    (G[l][0] * a + G[l][1] * b + G[l][2] * c) as f32
+/// One output channel's six transformed rows (`out`, `6 · Cin`) from its taps `[Cin, 3]`, in
+/// f64.
+#[multiversion(targets("x86_64+avx2+fma"))]
+fn transform_row(out: &mut [f32], taps: &[f32], flip: bool) {
+    let cin = taps.len() / 3;
+    let (first, last) = if flip { (2, 0) } else { (0, 2) };
+    let out = &mut out[..N * cin];
+    for (i, t) in taps.chunks_exact(3).enumerate() {
+        let [a, b, c] = [t[first], t[1], t[last]].map(f64::from);
+        for (l, g) in G.iter().enumerate() {
+            out[l * cin + i] = (g[0] * a + g[1] * b + g[2] * c) as f32;
+        }
+    }
 }
 
 /// `V [T, 6, C]`: the input transform `Bᵀ x` of every tile of `x [B, F, C]`.
@@ -147,21 +166,30 @@ fn input_transform(x: &[f32], tiling: Tiling, c: usize) -> FlexTensor {
     per_tile(x, tiling, c, |row, t0, out| {
         let [x0, x1, x2, x3, x4, x5]: [&[f32]; N] =
             std::array::from_fn(|l| row((t0 + l * d).checked_sub(d)));
-        let (v01, rest) = out.split_at_mut(2 * c);
-        let (v0, v1) = v01.split_at_mut(c);
-        let (v23, v45) = rest.split_at_mut(2 * c);
-        let (v2, v3) = v23.split_at_mut(c);
-        let (v4, v5) = v45.split_at_mut(c);
-        for j in 0..c {
-            let (a0, a1, a2, a3, a4, a5) = (x0[j], x1[j], x2[j], x3[j], x4[j], x5[j]);
-            v0[j] = 4.0 * a0 - 5.0 * a2 + a4;
-            v1[j] = -4.0 * (a1 + a2) + a3 + a4;
-            v2[j] = 4.0 * (a1 - a2) - a3 + a4;
-            v3[j] = 2.0 * (a3 - a1) + a4 - a2;
-            v4[j] = 2.0 * (a1 - a3) + a4 - a2;
-            v5[j] = 4.0 * a1 - 5.0 * a3 + a5;
-        }
+        input_tile([x0, x1, x2, x3, x4, x5], out);
     })
+}
+
+/// `Bᵀ` of one tile's six input rows into its six rows of `V` (`out`, `6 · C`).
+#[multiversion(targets("x86_64+avx2+fma"))]
+fn input_tile(x: [&[f32]; N], out: &mut [f32]) {
+    let [x0, x1, x2, x3, x4, x5] = x;
+    let c = x0.len();
+    let (v01, rest) = out.split_at_mut(2 * c);
+    let (v0, v1) = v01.split_at_mut(c);
+    let (v23, v45) = rest.split_at_mut(2 * c);
+    let (v2, v3) = v23.split_at_mut(c);
+    let (v4, v5) = v45.split_at_mut(c);
+    let (x1, x2, x3, x4, x5) = (&x1[..c], &x2[..c], &x3[..c], &x4[..c], &x5[..c]);
+    for j in 0..c {
+        let (a0, a1, a2, a3, a4, a5) = (x0[j], x1[j], x2[j], x3[j], x4[j], x5[j]);
+        v0[j] = 4.0 * a0 - 5.0 * a2 + a4;
+        v1[j] = -4.0 * (a1 + a2) + a3 + a4;
+        v2[j] = 4.0 * (a1 - a2) - a3 + a4;
+        v3[j] = 2.0 * (a3 - a1) + a4 - a2;
+        v4[j] = 2.0 * (a1 - a3) + a4 - a2;
+        v5[j] = 4.0 * a1 - 5.0 * a3 + a5;
+    }
 }
 
 /// A `[T, 6, C]` buffer filled tile by tile, in parallel, from `src [B, F, C]`: `fill` gets a
@@ -228,6 +256,7 @@ fn output_transform(m: &[f32], tiling: Tiling, cout: usize, bias: Option<&[f32]>
 }
 
 /// `Aᵀ` of one tile's six product rows into its (up to) four output rows, plus the bias.
+#[multiversion(targets("x86_64+avx2+fma"))]
 fn write_tile(m: &[&[f32]; N], outs: [Option<&mut [f32]>; M], bias: &[f32]) {
     let [m0, m1, m2, m3, m4, m5] = *m;
     match outs {
@@ -264,19 +293,29 @@ fn write_tile(m: &[&[f32]; N], outs: [Option<&mut [f32]>; M], bias: &[f32]) {
 fn output_gradient_transform(gy: &[f32], tiling: Tiling, c: usize) -> FlexTensor {
     let d = tiling.d;
     per_tile(gy, tiling, c, |row, t0, out| {
-        let [g0, g1, g2, g3]: [&[f32]; M] = std::array::from_fn(|i| row(Some(t0 + i * d)));
-        for j in 0..c {
-            let (a0, a1, a2, a3) = (g0[j], g1[j], g2[j], g3[j]);
-            let (even, odd) = (a0 + a2, a1 + a3);
-            let (even4, odd2) = (a0 + 4.0 * a2, 2.0 * a1 + 8.0 * a3);
-            out[j] = a0;
-            out[c + j] = even + odd;
-            out[2 * c + j] = even - odd;
-            out[3 * c + j] = even4 + odd2;
-            out[4 * c + j] = even4 - odd2;
-            out[5 * c + j] = a3;
-        }
+        let g: [&[f32]; M] = std::array::from_fn(|i| row(Some(t0 + i * d)));
+        gradient_tile(g, out);
     })
+}
+
+/// `A` of one tile's four output-gradient rows into its six rows of `∂M` (`out`, `6 · C`).
+#[multiversion(targets("x86_64+avx2+fma"))]
+fn gradient_tile(g: [&[f32]; M], out: &mut [f32]) {
+    let [g0, g1, g2, g3] = g;
+    let c = g0.len();
+    let (g1, g2, g3) = (&g1[..c], &g2[..c], &g3[..c]);
+    let out = &mut out[..N * c];
+    for j in 0..c {
+        let (a0, a1, a2, a3) = (g0[j], g1[j], g2[j], g3[j]);
+        let (even, odd) = (a0 + a2, a1 + a3);
+        let (even4, odd2) = (a0 + 4.0 * a2, 2.0 * a1 + 8.0 * a3);
+        out[j] = a0;
+        out[c + j] = even + odd;
+        out[2 * c + j] = even - odd;
+        out[3 * c + j] = even4 + odd2;
+        out[4 * c + j] = even4 - odd2;
+        out[5 * c + j] = a3;
+    }
 }
 
 /// A forward convolution: the output `[B, F, Cout]` and the input transform `V` (kept for ∂w).
