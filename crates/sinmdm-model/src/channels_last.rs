@@ -4,8 +4,8 @@
 //! (`Conv1d [out, in, k]`, `GroupNorm` γ/β), so reference import and model files do not change.
 
 use crate::kernels::{Activation, GroupNormSpec, conv_k3, conv_k3_dilated, group_norm_act, linear};
-use burn::nn::GroupNorm;
 use burn::nn::conv::Conv1d;
+use burn::nn::{GroupNorm, Linear};
 use burn::prelude::*;
 
 /// `Conv1d` with kernel 3 and "same" padding on `x [B, F, in]` → `[B, F, out]`.
@@ -24,6 +24,20 @@ pub(crate) fn conv3_dilated(conv: &Conv1d, x: Tensor<3>, d: usize) -> Tensor<3> 
 /// `residual [B, F, out]` if given, in one fused op ([`linear`]).
 pub(crate) fn conv1(conv: &Conv1d, x: Tensor<3>, residual: Option<Tensor<3>>) -> Tensor<3> {
     linear(x, conv1_matrix(conv), bias_of(conv), residual)
+}
+
+/// A `Linear` layer on `x [B, in]` → `[B, out]`, through the same fused op as the 1×1
+/// convolutions ([`linear`]): Burn's matmul would run the one-row products of a sampling step
+/// (the timestep MLP and the ResBlocks' scale-shift projections) on one thread.
+pub(crate) fn dense(layer: &Linear, x: Tensor<2>) -> Tensor<2> {
+    let [b, cin] = x.dims();
+    let bias = match &layer.bias {
+        Some(bias) => bias.val(),
+        None => Tensor::zeros([layer.weight.dims()[1]], &x.device()),
+    };
+    let y = linear(x.reshape([1, b, cin]), layer.weight.val(), bias, None);
+    let [_, _, cout] = y.dims();
+    y.reshape([b, cout])
 }
 
 /// The weight matrix `[in, out]` of a 1×1 `Conv1d` (for fusing several projections in one GEMM).

@@ -6,6 +6,8 @@ use burn::nn::{Initializer, Linear, LinearConfig};
 use burn::prelude::*;
 use burn::tensor::activation::silu;
 
+use crate::channels_last::dense;
+
 /// Frequencies `f_i = exp(−ln(10000)·i/half)`, i = 0..half, computed in f32 in the same order of
 /// operations as the reference (scale, divide, exp).
 pub fn sinusoid_frequencies(half: usize) -> Vec<f32> {
@@ -59,7 +61,7 @@ impl TimestepEmbedding {
 
     /// `emb` from a precomputed sinusoid `[B, dim]`.
     pub fn forward_sinusoid(&self, sin: Tensor<2>) -> Tensor<2> {
-        self.linear2.forward(silu(self.linear1.forward(sin)))
+        dense(&self.linear2, silu(dense(&self.linear1, sin)))
     }
 
     /// `emb [B, embed_dim]` for integer steps `t [B]`.

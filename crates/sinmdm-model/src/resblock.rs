@@ -18,7 +18,7 @@ use burn::nn::{
 };
 use burn::prelude::*;
 
-use crate::channels_last::{conv1, conv3, conv3_dilated, norm_act, norm_scale_shift_act};
+use crate::channels_last::{conv1, conv3, conv3_dilated, dense, norm_act, norm_scale_shift_act};
 use crate::embedding::torch_linear;
 
 /// A Conv1d with PyTorch's default init U(±1/√(cin·k)), zero "same" padding.
@@ -109,7 +109,7 @@ impl ResBlock {
             &self.in_conv,
             norm_act(&self.in_norm, x.clone(), Activation::Silu),
         );
-        let ss = self.emb_linear.forward(emb_silu);
+        let ss = dense(&self.emb_linear, emb_silu);
         let scale = ss.clone().narrow(1, 0, self.width);
         let shift = ss.narrow(1, self.width, self.width);
         let h = norm_scale_shift_act(&self.out_norm, h, scale, shift, Activation::Silu);

@@ -8,10 +8,10 @@
 //! included (`perf record` of `profile_step`), all of it serial. Here the output is written
 //! once, by the GEMM's own worker threads, which also take its first-touch page faults.
 //!
-//! `gemm::gemm` takes raw pointers and strides, hence the one `unsafe` block of the crate: every
-//! element either operand view addresses is checked to lie inside its storage first, and the
-//! output is only marked initialised after the GEMM has written all of it (`read_dst = false`,
-//! K ≥ 1).
+//! `gemm::gemm` takes raw pointers and strides, hence the `unsafe` blocks of this
+//! file: every element either operand view addresses is checked to lie inside its storage first,
+//! the tasks of a product split by columns write disjoint columns of the output, and the output
+//! is only marked initialised after the GEMM has written all of it (`read_dst = false`, K ≥ 1).
 
 #![allow(unsafe_code)]
 
@@ -26,6 +26,40 @@ use crate::kernels::flex_buf::tensor;
 const PARALLEL_MACS: usize = 192 * 192 * 192;
 /// From this many multiply-adds in all, a batch of products runs one product per task.
 const BATCH_PARALLEL_MACS: usize = 128 * 128 * 128;
+/// Products of at most this many rows are matrix-vector products to the `gemm` crate, which
+/// runs them on one thread whatever the size: from [`SPLIT_MACS`] on, their columns are split
+/// between the threads in blocks of [`SPLIT_COLUMNS`] (the timestep MLP of a sampling step,
+/// 1 × 1024 × 1024, reads 4 MiB of weights for 1 M multiply-adds: one core's memory bandwidth).
+const VECTOR_ROWS: usize = 4;
+/// See [`VECTOR_ROWS`].
+const SPLIT_MACS: usize = 64 * 1024;
+/// See [`VECTOR_ROWS`] (a multiple of the micro-kernel's width).
+const SPLIT_COLUMNS: usize = 64;
+/// Products of at most this many rows (one or two 128-frame sequences: a sampling step) are
+/// split by columns into one block per thread rather than left to the `gemm` crate's own
+/// threads. Each thread then packs only its half of the weights, and nothing runs on one
+/// thread first: the crate packs a weight whose output width is not a multiple of 8 (the QnA
+/// projection's 260 columns, the output convolution's 174) on the calling thread before it
+/// starts the others, and it waits for them after each slice of K. Measured on the paper's
+/// sampling step (`profile_sample`, 16 alternating runs): 0.95× the time at B = 1 (every pair
+/// faster), 0.97× at B = 2.
+const BLOCK_SPLIT_ROWS: usize = 256;
+
+/// The output buffer, shared by the tasks of a split product (each writes its own columns).
+struct SharedOutput(*mut f32);
+
+// SAFETY: the tasks that share it write disjoint elements, and `matmul` waits for all of them
+// before it reads or frees the buffer.
+unsafe impl Send for SharedOutput {}
+// SAFETY: as for Send.
+unsafe impl Sync for SharedOutput {}
+
+impl SharedOutput {
+    /// Pointer to element `offset` (inside the buffer, which the caller guarantees).
+    fn at(&self, offset: usize) -> *mut f32 {
+        self.0.wrapping_add(offset)
+    }
+}
 
 /// One operand: a batch of `[rows, cols]` matrices at element strides, inside `data`.
 struct Operand<'a> {
@@ -127,29 +161,15 @@ pub(crate) fn matmul(lhs: FlexTensor, rhs: FlexTensor) -> FlexTensor {
     let mut out: Vec<f32> = Vec::with_capacity(batch * m * n);
     let product = |i: usize, dst: &mut [MaybeUninit<f32>], parallelism: Parallelism| {
         debug_assert_eq!(dst.len(), m * n);
-        // SAFETY: both views were checked to address only elements inside their storage, `dst`
-        // holds exactly the m × n row-major output, and with `read_dst = false` the GEMM only
-        // writes it.
+        // SAFETY: both views were checked to address only elements inside their storage, and
+        // `dst` holds exactly the m × n row-major output.
         unsafe {
-            gemm::gemm(
-                m,
-                n,
-                k,
+            gemm_raw(
                 dst.as_mut_ptr().cast::<f32>(),
-                1,
-                n as isize,
-                false,
-                a.matrix(if na == 1 { 0 } else { i }),
-                a.col_stride as isize,
-                a.row_stride as isize,
-                b.matrix(if nb == 1 { 0 } else { i }),
-                b.col_stride as isize,
-                b.row_stride as isize,
-                0.0,
-                1.0,
-                false,
-                false,
-                false,
+                n,
+                [m, n, k],
+                (a.matrix(if na == 1 { 0 } else { i }), &a),
+                (b.matrix(if nb == 1 { 0 } else { i }), &b),
                 parallelism,
             );
         }
@@ -161,6 +181,35 @@ pub(crate) fn matmul(lhs: FlexTensor, rhs: FlexTensor) -> FlexTensor {
             .par_chunks_mut(m * n)
             .enumerate()
             .for_each(|(i, dst)| product(i, dst, Parallelism::None));
+    } else if batch == 1
+        && ((m <= VECTOR_ROWS && macs >= SPLIT_MACS)
+            || (m <= BLOCK_SPLIT_ROWS && macs >= PARALLEL_MACS))
+    {
+        // Column blocks of the one product, each written by one task: block j is columns
+        // j·block.. of every row, at the output's row stride.
+        let block = if m <= VECTOR_ROWS {
+            SPLIT_COLUMNS
+        } else {
+            n.div_ceil(rayon::current_num_threads())
+                .next_multiple_of(16)
+        };
+        let dst = SharedOutput(spare.as_mut_ptr().cast::<f32>());
+        (0..n.div_ceil(block)).into_par_iter().for_each(|j| {
+            let first = j * block;
+            let cols = block.min(n - first);
+            // SAFETY: as in `product`; the blocks cover disjoint columns of `out`, so no two
+            // tasks write the same element, and column `first` < n of `b` is inside it.
+            unsafe {
+                gemm_raw(
+                    dst.at(first),
+                    n,
+                    [m, cols, k],
+                    (a.matrix(0), &a),
+                    (b.data[b.offset + first * b.col_stride..].as_ptr(), &b),
+                    Parallelism::None,
+                );
+            }
+        });
     } else {
         let parallelism = if macs >= PARALLEL_MACS {
             Parallelism::Rayon(0)
@@ -174,6 +223,46 @@ pub(crate) fn matmul(lhs: FlexTensor, rhs: FlexTensor) -> FlexTensor {
     // SAFETY: every product wrote its whole m × n block (K ≥ 1, `read_dst = false`).
     unsafe { out.set_len(batch * m * n) };
     tensor(out, &shape)
+}
+
+/// `dst = lhs · rhs` for an `[m, cols]` output at row stride `dst_rs`, the operands at the
+/// strides of their [`Operand`]s, by the `gemm` crate (`read_dst = false`: only written).
+///
+/// # Safety
+/// `dst` must be valid for writes of `m` rows of `cols` elements at row stride `dst_rs`, and
+/// every element the operands address from the given pointers must lie inside their storage.
+unsafe fn gemm_raw(
+    dst: *mut f32,
+    dst_rs: usize,
+    [m, cols, k]: [usize; 3],
+    (lhs, a): (*const f32, &Operand<'_>),
+    (rhs, b): (*const f32, &Operand<'_>),
+    parallelism: Parallelism,
+) {
+    // SAFETY: the caller's guarantees are the GEMM's requirements.
+    unsafe {
+        gemm::gemm(
+            m,
+            cols,
+            k,
+            dst,
+            1,
+            dst_rs as isize,
+            false,
+            lhs,
+            a.col_stride as isize,
+            a.row_stride as isize,
+            rhs,
+            b.col_stride as isize,
+            b.row_stride as isize,
+            0.0,
+            1.0,
+            false,
+            false,
+            false,
+            parallelism,
+        );
+    }
 }
 
 #[cfg(test)]
@@ -197,7 +286,12 @@ mod tests {
             .zip(w)
             .map(|(a, b)| (a - b).abs())
             .fold(0.0, f32::max);
-        assert!(worst < 1e-4, "max error {worst}");
+        // Relative to the largest entry: long dot products round differently in either GEMM.
+        let scale = w.iter().map(|v| v.abs()).fold(1.0, f32::max);
+        assert!(
+            worst < 1e-5 * scale,
+            "max error {worst} (largest entry {scale})"
+        );
     }
 
     /// Against Flex's own matmul: dense, transposed and overlapping views, batched and
@@ -233,6 +327,16 @@ mod tests {
         let x = tensor(values(&dense(2 * 256, 256, 8.0)).to_vec(), &[2, 256, 256]);
         let w = dense(256, 200, 9.0);
         close(&matmul(x.clone(), w.clone()), &flex_matmul(x, w));
+        // One-row and three-row products large enough to be split by columns (1000 columns:
+        // 15 full blocks and a short one), the right side also as a transposed view.
+        // 100 rows: split into one block per thread instead.
+        for rows in [1, 3, 100] {
+            let x = dense(rows, 300, 11.0);
+            let w = dense(300, 1000, 12.0);
+            close(&matmul(x.clone(), w.clone()), &flex_matmul(x.clone(), w));
+            let wt = view(&dense(1000, 300, 13.0), &[300, 1000], &[1, 300], 0);
+            close(&matmul(x.clone(), wt.clone()), &flex_matmul(x, wt));
+        }
         // An empty batch against a shared matrix: an empty result, nothing read.
         let e = matmul(tensor(vec![], &[0, 3, 4]), dense(4, 5, 10.0));
         assert_eq!(e.layout().shape().to_vec(), vec![0, 3, 5]);
