@@ -32,6 +32,9 @@ fn bench_config(c: &mut Criterion, name: &str, mut config: TrainConfig, frames: 
     });
     let denoiser = NetworkDenoiser::new(&trainer.inference_model(), &dev, 1);
     let x = FeatureBatch::new(1, channels, frames, data).expect("valid shape");
+    // A step of a sampling run, whose timesteps the sampler prepares first (`sample_with`);
+    // `sinmdm bench step` adds the preparation's share, about 2 % of a step.
+    denoiser.prepare(&[500]).expect("prepare");
     g.bench_function("sample_step_b1", |b| {
         b.iter(|| denoiser.predict_x0(&x, 500).expect("forward"))
     });

@@ -105,11 +105,20 @@ impl ResBlock {
 
     /// `x [B, F, cin]` (channels last), `emb_silu = SiLU(emb) [B, emb_dim]` → `[B, F, width]`.
     pub fn forward(&self, x: Tensor<3>, emb_silu: Tensor<2>) -> Tensor<3> {
+        self.forward_scale_shift(x, self.scale_shift(emb_silu))
+    }
+
+    /// The block's `[scale | shift]` `[B, 2·width]` for `emb_silu = SiLU(emb) [B, emb_dim]`.
+    pub fn scale_shift(&self, emb_silu: Tensor<2>) -> Tensor<2> {
+        dense(&self.emb_linear, emb_silu)
+    }
+
+    /// [`Self::forward`] from the block's precomputed [`Self::scale_shift`] `ss [B, 2·width]`.
+    pub fn forward_scale_shift(&self, x: Tensor<3>, ss: Tensor<2>) -> Tensor<3> {
         let h = conv3(
             &self.in_conv,
             norm_act(&self.in_norm, x.clone(), Activation::Silu),
         );
-        let ss = dense(&self.emb_linear, emb_silu);
         let scale = ss.clone().narrow(1, 0, self.width);
         let shift = ss.narrow(1, self.width, self.width);
         let h = norm_scale_shift_act(&self.out_norm, h, scale, shift, Activation::Silu);

@@ -73,6 +73,41 @@ pub struct Intermediates {
     pub out_padded: Tensor<3>,
 }
 
+/// What a forward pass takes from its timesteps: every ResBlock's `[scale | shift]`
+/// `[B, 2·width]` (`emb_layers` of SiLU(time_embed(sinusoid(t))), in block order). It depends
+/// on t alone, so a sampler that knows its timesteps computes them all in one batch
+/// ([`UNet::conditioning`]) instead of reading the embedding's weights again at every step.
+#[derive(Clone, Debug)]
+pub struct Conditioning {
+    scale_shift: [Tensor<2>; 3],
+}
+
+impl Conditioning {
+    /// Number of timesteps (rows).
+    pub fn len(&self) -> usize {
+        self.scale_shift[0].dims()[0]
+    }
+
+    /// Whether it holds no timestep.
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    /// Row `i` (the i-th timestep) for a batch of `n` items at that timestep.
+    ///
+    /// # Panics
+    /// If `i` is out of range (a caller bug).
+    pub fn row(&self, i: usize, n: usize) -> Conditioning {
+        assert!(i < self.len(), "conditioning row {i} of {}", self.len());
+        Conditioning {
+            scale_shift: self.scale_shift.clone().map(|ss| {
+                let [_, w] = ss.dims();
+                ss.narrow(0, i, 1).expand([n, w])
+            }),
+        }
+    }
+}
+
 impl UNet {
     /// A freshly initialised network; prefer [`UNetConfig::init`], which validates `config`.
     pub(crate) fn new(config: UNetConfig, device: &Device) -> Self {
@@ -168,11 +203,51 @@ impl UNet {
         (y, inter.expect("intermediates recorded"))
     }
 
+    /// The [`Conditioning`] of timesteps `t [B]` (Int diffusion step indices 0..999).
+    pub fn conditioning(&self, t: Tensor<1, Int>) -> Conditioning {
+        let emb = self
+            .time_embed
+            .forward_sinusoid(sinusoid(t, self.config.model_channels));
+        self.conditioning_of(silu(emb))
+    }
+
+    fn conditioning_of(&self, emb_silu: Tensor<2>) -> Conditioning {
+        Conditioning {
+            scale_shift: [&self.in1_res, &self.out0_res, &self.out1_res]
+                .map(|block| block.scale_shift(emb_silu.clone())),
+        }
+    }
+
+    /// [`Self::forward`] with the timesteps' precomputed [`Conditioning`] (one row per item).
+    ///
+    /// # Panics
+    /// If C differs from `config().in_channels` or `cond` does not have B rows (shape bugs of
+    /// the caller).
+    pub fn forward_conditioned(&self, x: Tensor<3>, cond: &Conditioning) -> Tensor<3> {
+        self.run_conditioned(x, cond, None).0
+    }
+
     fn run(
         &self,
         x: Tensor<3>,
         t: Tensor<1, Int>,
         record: bool,
+    ) -> (Tensor<3>, Option<Intermediates>) {
+        let [batch, _, _] = x.dims();
+        assert_eq!(t.dims(), [batch], "t must have one step per batch item");
+        let temb_sinusoid = sinusoid(t, self.config.model_channels);
+        let emb = self.time_embed.forward_sinusoid(temb_sinusoid.clone());
+        let cond = self.conditioning_of(silu(emb.clone()));
+        self.run_conditioned(x, &cond, record.then_some((temb_sinusoid, emb)))
+    }
+
+    /// The network after the timestep embedding; records the intermediates when given the
+    /// embedding's own (sinusoid, emb) to record with them.
+    fn run_conditioned(
+        &self,
+        x: Tensor<3>,
+        cond: &Conditioning,
+        record: Option<(Tensor<2>, Tensor<2>)>,
     ) -> (Tensor<3>, Option<Intermediates>) {
         let [batch, channels, frames] = x.dims();
         assert_eq!(
@@ -180,21 +255,18 @@ impl UNet {
             "UNet built for {} channels got {channels}",
             self.config.in_channels
         );
-        assert_eq!(t.dims(), [batch], "t must have one step per batch item");
+        assert_eq!(cond.len(), batch, "one conditioning row per batch item");
         let x = if frames % 2 == 1 {
             x.pad([(0, 1)], PadMode::Constant(0.0))
         } else {
             x
         };
-
-        let temb_sinusoid = sinusoid(t, self.config.model_channels);
-        let emb = self.time_embed.forward_sinusoid(temb_sinusoid.clone());
-        let emb_silu = silu(emb.clone());
+        let [ss_in1, ss_out0, ss_out1] = cond.scale_shift.clone();
 
         // Channels last from here on.
         let h0 = conv3(&self.input_conv, x.swap_dims(1, 2));
-        let in1_res = self.in1_res.forward(h0.clone(), emb_silu.clone());
-        let (h1, in1_qna_core) = if record {
+        let in1_res = self.in1_res.forward_scale_shift(h0.clone(), ss_in1);
+        let (h1, in1_qna_core) = if record.is_some() {
             let core = self.in1_attn.core(in1_res.clone());
             (in1_res.clone() + core.clone(), Some(core))
         } else {
@@ -202,9 +274,11 @@ impl UNet {
         };
         let h2 = self
             .out0_attn
-            .forward(self.out0_res.forward(h1.clone(), emb_silu.clone()));
+            .forward(self.out0_res.forward_scale_shift(h1.clone(), ss_out0));
         let cat = Tensor::cat(vec![h2.clone(), h0.clone()], 2);
-        let h3 = self.out1_attn.forward(self.out1_res.forward(cat, emb_silu));
+        let h3 = self
+            .out1_attn
+            .forward(self.out1_res.forward_scale_shift(cat, ss_out1));
         let out = conv3(
             &self.out_conv,
             norm_act(&self.out_norm, h3.clone(), Activation::Silu),
@@ -218,7 +292,7 @@ impl UNet {
         };
         let cf = |t: Tensor<3>| t.swap_dims(1, 2);
         let inter = match (record, in1_qna_core) {
-            (true, Some(in1_qna_core)) => Some(Intermediates {
+            (Some((temb_sinusoid, emb)), Some(in1_qna_core)) => Some(Intermediates {
                 temb_sinusoid,
                 emb,
                 h0: cf(h0),

@@ -1,6 +1,7 @@
 //! `sinmdm bench step`: the median time of one training step (forward + backward + AdamW, the
-//! trainer's real step) and one sampling step (one denoising forward at batch 1), printed with the
-//! JSON keys of `shared/bench/pytorch_step.py` so the two can be run side by side.
+//! trainer's real step) and one sampling step (one denoising forward at batch 1, with its share
+//! of the run's timestep preparation, over a 100-step respaced run), printed with the JSON keys
+//! of `shared/bench/pytorch_step.py` so the two can be run side by side.
 
 use crate::args::{BenchArgs, BenchStepArgs, BenchWhat, DeviceArg};
 use crate::commands::bench_run::peak_memory;
@@ -10,8 +11,12 @@ use sinmdm::model::config::UNetConfig;
 use sinmdm::model::features::{FeatureBatch, Features};
 use sinmdm::model::model_file::ModelSource;
 use sinmdm::model::sampler::{Denoiser, NetworkDenoiser};
+use sinmdm::model::schedule::timesteps_evenly;
 use sinmdm::model::train::{TrainConfig, Trainer};
 use std::time::Instant;
+
+/// The respaced run whose steps the sampling figure stands for.
+const SAMPLE_RUN_STEPS: usize = 100;
 
 /// Runs `sinmdm bench`.
 pub fn run(args: BenchArgs) -> Result<()> {
@@ -65,10 +70,25 @@ fn step(a: BenchStepArgs) -> Result<()> {
     })?;
     let growth = (rss.len() >= 3).then(|| rss[rss.len() - 1] - rss[rss.len() / 2]);
     let train_peak = peak_memory::peak_rss_mib();
-    let denoiser = NetworkDenoiser::new(&trainer.inference_model(), &device, 1);
     let x = FeatureBatch::new(1, a.channels, a.frames, data)?;
-    let sample_ms = median_ms(a.iters, || {
-        denoiser.predict_x0(&x, 500)?;
+    // A sampling step as a 100-step respaced run takes it: the sampler prepares the run's
+    // timesteps once (their conditioning in one batch), and that cost is spread over the steps.
+    let model = trainer.inference_model();
+    let denoiser = NetworkDenoiser::new(&model, &device, 1);
+    let timesteps = timesteps_evenly(1000, SAMPLE_RUN_STEPS)?;
+    let started = Instant::now();
+    denoiser.prepare(&timesteps)?;
+    let prepare_ms = started.elapsed().as_secs_f64() * 1e3;
+    let mut run = timesteps.iter().copied().cycle();
+    let step_ms = median_ms(a.iters, || {
+        denoiser.predict_x0(&x, run.next().unwrap_or(500))?;
+        Ok(())
+    })?;
+    let sample_ms = step_ms + prepare_ms / SAMPLE_RUN_STEPS as f64;
+    // The same forward without the prepared timesteps (as before the sampler prepared them).
+    let cold = NetworkDenoiser::new(&model, &device, 1);
+    let cold_ms = median_ms(a.iters, || {
+        cold.predict_x0(&x, 500)?;
         Ok(())
     })?;
     // The arithmetic roofline: one large matrix product of the shape that dominates the step
@@ -107,6 +127,8 @@ fn step(a: BenchStepArgs) -> Result<()> {
         "backend": format!("{:?}", a.device),
         "train_step_ms": train_ms,
         "sample_step_ms_b1": sample_ms,
+        "sample_prepare_ms_per_run": prepare_ms,
+        "sample_step_ms_b1_unprepared": cold_ms,
         "train_peak_rss_mib": train_peak,
         "train_rss_growth_mib": growth,
         "train_step_gflop": train_flops / 1e9,

@@ -19,11 +19,13 @@ use burn::prelude::*;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
+use std::collections::HashMap;
+use std::sync::{Arc, Mutex, MutexGuard};
 
 use crate::error::{Error, Result};
 use crate::features::FeatureBatch;
 use crate::schedule::Schedule;
-use crate::unet::UNet;
+use crate::unet::{Conditioning, UNet};
 pub use hooks::{ChannelBounds, Ilvr, KeepMask, Rot6Projection};
 
 /// Default number of items per network forward.
@@ -123,13 +125,23 @@ pub trait Denoiser {
     fn channels(&self) -> usize;
     /// The predicted x̂0 `[N, C, F]` for `x` `[N, C, F]` at original timestep `timestep`.
     fn predict_x0(&self, x: &FeatureBatch, timestep: usize) -> Result<FeatureBatch>;
+    /// Told once, before the loop, every original timestep a run will ask for, so that work
+    /// that depends on the timestep alone can be done for all of them at once. Optional.
+    fn prepare(&self, _timesteps: &[usize]) -> Result<()> {
+        Ok(())
+    }
 }
 
 /// The network as a [`Denoiser`]: inference mode, on its (non-autodiff) device, in chunks.
+/// [`Denoiser::prepare`] computes the timesteps' [`Conditioning`] in one batch: at batch 1 the
+/// timestep MLP and the scale-shift projections are matrix-vector products that read 11.5 MB
+/// of weights per step at the paper's width, about a tenth of a sampling step's time.
 pub struct NetworkDenoiser {
     model: UNet,
     device: Device,
     max_batch: usize,
+    /// Prepared timesteps: the row of each in its batch's conditioning.
+    prepared: Mutex<HashMap<usize, (Arc<Conditioning>, usize)>>,
 }
 
 impl NetworkDenoiser {
@@ -140,7 +152,13 @@ impl NetworkDenoiser {
             model: model.valid().to_device(&device).prepared_for_inference(),
             device,
             max_batch: max_batch.max(1),
+            prepared: Mutex::new(HashMap::new()),
         }
+    }
+
+    fn prepared(&self) -> MutexGuard<'_, HashMap<usize, (Arc<Conditioning>, usize)>> {
+        // The map is only ever extended whole, so a panic elsewhere cannot leave it torn.
+        self.prepared.lock().unwrap_or_else(|e| e.into_inner())
     }
 }
 
@@ -149,7 +167,32 @@ impl Denoiser for NetworkDenoiser {
         self.model.config().in_channels
     }
 
+    fn prepare(&self, timesteps: &[usize]) -> Result<()> {
+        let mut todo: Vec<usize> = {
+            let known = self.prepared();
+            timesteps
+                .iter()
+                .copied()
+                .filter(|t| !known.contains_key(t))
+                .collect()
+        };
+        todo.sort_unstable();
+        todo.dedup();
+        if todo.is_empty() {
+            return Ok(());
+        }
+        let steps = todo.iter().map(|&t| t as i64).collect::<Vec<_>>();
+        let t = Tensor::<1, Int>::from_data(TensorData::new(steps, [todo.len()]), &self.device);
+        let cond = Arc::new(rayon::scope(|_| self.model.conditioning(t)));
+        let mut known = self.prepared();
+        for (row, t) in todo.into_iter().enumerate() {
+            known.insert(t, (Arc::clone(&cond), row));
+        }
+        Ok(())
+    }
+
     fn predict_x0(&self, x: &FeatureBatch, timestep: usize) -> Result<FeatureBatch> {
+        let prepared = self.prepared().get(&timestep).cloned();
         let (c, f) = (x.channels(), x.frames());
         let mut out = Vec::with_capacity(x.data().len());
         let mut start = 0;
@@ -157,13 +200,21 @@ impl Denoiser for NetworkDenoiser {
             let m = self.max_batch.min(x.len() - start);
             let chunk = x.data()[start * c * f..(start + m) * c * f].to_vec();
             let xt = Tensor::<3>::from_data(TensorData::new(chunk, [m, c, f]), &self.device);
-            let t = Tensor::<1, Int>::from_data(
-                TensorData::new(vec![timestep as i64; m], [m]),
-                &self.device,
-            );
             // Inside the pool, the network's many small parallel ops are run by a worker
             // without a cross-thread hand-off each (as `Trainer::step`).
-            let y = rayon::scope(|_| FeatureBatch::from_tensor(self.model.forward(xt, t)))?;
+            let y = rayon::scope(|_| {
+                let y = match &prepared {
+                    Some((cond, row)) => self.model.forward_conditioned(xt, &cond.row(*row, m)),
+                    None => {
+                        let t = Tensor::<1, Int>::from_data(
+                            TensorData::new(vec![timestep as i64; m], [m]),
+                            &self.device,
+                        );
+                        self.model.forward(xt, t)
+                    }
+                };
+                FeatureBatch::from_tensor(y)
+            })?;
             out.extend_from_slice(y.data());
             start += m;
         }
@@ -272,6 +323,7 @@ pub fn sample_with(
     let mut rng = ChaCha8Rng::seed_from_u64(opts.seed);
     let mut x = normals(&mut rng, len);
     let total = sched.len();
+    denoiser.prepare(sched.timesteps())?;
     let mut history = dpm_solver::History::default();
     for (done, i) in (0..total).rev().enumerate() {
         let coef = sched.coefficients(i);
@@ -382,6 +434,66 @@ mod tests {
             assert_eq!(*calls.last().unwrap(), 0);
             assert_eq!(calls[0], 999);
         }
+    }
+
+    /// Preparing timesteps moves where their conditioning is computed, not the prediction: a
+    /// network with every weight perturbed (the zero-initialised convolutions would hide the
+    /// timestep), three items in chunks of two, prepared against unprepared and a timestep
+    /// left out of the preparation.
+    #[test]
+    fn prepared_timesteps_predict_the_same_x0() {
+        use burn::module::{Module, ModuleMapper, Param};
+        use burn::tensor::Distribution;
+        struct Jitter;
+        impl ModuleMapper for Jitter {
+            fn map_float<const D: usize>(&mut self, p: Param<Tensor<D>>) -> Param<Tensor<D>> {
+                p.map(|t| {
+                    let noise =
+                        Tensor::random(t.shape(), Distribution::Normal(0.0, 0.1), &t.device());
+                    t + noise
+                })
+            }
+        }
+        let dev = Device::flex();
+        let model = crate::config::UNetConfig::paper(5)
+            .with_width(32)
+            .init(&dev)
+            .unwrap()
+            .map(&mut Jitter);
+        let (n, c, f) = (3, 5, 24);
+        let data: Vec<f32> = (0..n * c * f).map(|k| (k as f32 * 0.37).sin()).collect();
+        let x = FeatureBatch::new(n, c, f, data).unwrap();
+        let cold = NetworkDenoiser::new(&model, &dev, 2);
+        let warm = NetworkDenoiser::new(&model, &dev, 2);
+        warm.prepare(&[999, 640, 3, 640]).unwrap();
+        let mut spread = 0f32;
+        for t in [999, 640, 3, 17] {
+            let want = cold.predict_x0(&x, t).unwrap();
+            let got = warm.predict_x0(&x, t).unwrap();
+            let worst = want
+                .data()
+                .iter()
+                .zip(got.data())
+                .map(|(a, b)| (a - b).abs())
+                .fold(0f32, f32::max);
+            assert!(
+                worst < 1e-5,
+                "t = {t}: prepared and unprepared differ by {worst}"
+            );
+            spread = spread.max(want.data().iter().map(|v| v.abs()).fold(0f32, f32::max));
+        }
+        // The outputs are not trivially zero, and they depend on the timestep.
+        assert!(spread > 1e-2, "largest output {spread}");
+        let (a, b) = (
+            cold.predict_x0(&x, 999).unwrap(),
+            cold.predict_x0(&x, 3).unwrap(),
+        );
+        assert!(
+            a.data()
+                .iter()
+                .zip(b.data())
+                .any(|(p, q)| (p - q).abs() > 1e-4)
+        );
     }
 
     #[test]
