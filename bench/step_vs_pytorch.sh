@@ -38,10 +38,10 @@ done
   echo "Hardware: $(nproc) cores, $(grep -m1 'model name' /proc/cpuinfo | cut -d: -f2 | sed 's/^ //'); $(uname -sr)."
   echo "PyTorch $("$PYTHON" -c 'import torch; print(torch.__version__)'); sinmdm $(git rev-parse --short HEAD 2>/dev/null || echo '?') (release build, Flex backend with the fused kernels)."
   echo "Both programs with 2 threads, run alternately in one session ($(date -u +%Y-%m-%d)); median of $ITERS timed iterations after one warm-up."
-  echo "Command: \`bash bench/step_vs_pytorch.sh\`. train = forward + backward + AdamW; sample = one denoising forward, batch 1."
+  echo "Command: \`bash bench/step_vs_pytorch.sh\`. train = forward + backward + AdamW; sample = one denoising forward, batch 1: for sinmdm a step of a 100-step respaced run, whose timesteps the sampler prepares once (their conditioning in one batch; that preparation's share of a step is included), and, in the next column, the same forward without the preparation."
   echo
-  echo "| config | B | frames | C | width | PyTorch train ms | sinmdm train ms | ratio | PyTorch sample ms (B=1) | sinmdm sample ms (B=1) | ratio | sinmdm train peak RSS MiB | RSS growth over the second half of the steps MiB |"
-  echo "|---|---|---|---|---|---|---|---|---|---|---|---|---|"
+  echo "| config | B | frames | C | width | PyTorch train ms | sinmdm train ms | ratio | PyTorch sample ms (B=1) | sinmdm sample ms (B=1) | ratio | sinmdm unprepared ms | ratio | sinmdm train peak RSS MiB | RSS growth over the second half of the steps MiB |"
+  echo "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"
   for cfg in "${CONFIGS[@]}"; do
     read -r name b f c w <<<"$cfg"
     "$PYTHON" - "$tmp/$name.torch.json" "$tmp/$name.ours.json" "$name" "$b" "$f" "$c" "$w" <<'PY'
@@ -51,8 +51,9 @@ name, b, f, c, w = sys.argv[3:8]
 tt, ot = t["train_step_ms"], o["train_step_ms"]
 ts, os_ = t["sample_step_ms_b1"], o["sample_step_ms_b1"]
 peak, growth = o.get("train_peak_rss_mib"), o.get("train_rss_growth_mib")
+cold = o.get("sample_step_ms_b1_unprepared", os_)
 fmt = lambda v: "–" if v is None else f"{v:.0f}"
-print(f"| {name} | {b} | {f} | {c} | {w} | {tt:.1f} | {ot:.1f} | {ot/tt:.2f} | {ts:.2f} | {os_:.2f} | {os_/ts:.2f} | {fmt(peak)} | {fmt(growth)} |")
+print(f"| {name} | {b} | {f} | {c} | {w} | {tt:.1f} | {ot:.1f} | {ot/tt:.2f} | {ts:.2f} | {os_:.2f} | {os_/ts:.2f} | {cold:.2f} | {cold/ts:.2f} | {fmt(peak)} | {fmt(growth)} |")
 PY
   done
   echo
