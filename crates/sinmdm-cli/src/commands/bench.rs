@@ -133,7 +133,8 @@ fn step(a: BenchStepArgs) -> Result<()> {
         "train_rss_growth_mib": growth,
         "train_step_gflop": train_flops / 1e9,
         "train_gflops_per_s": gflops(train_flops, train_ms),
-        "sample_gflops_per_s": gflops(sample_flops, sample_ms),
+        // The full forward's FLOPs (the timestep MLP included) over the full forward's time.
+        "sample_gflops_per_s": gflops(sample_flops, cold_ms),
         "gemm_shape": [m, k, n],
         "gemm_gflops_per_s": gemm_rate,
         "train_step_gflop_multiplied": multiplied / 1e9,

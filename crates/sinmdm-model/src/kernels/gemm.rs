@@ -26,9 +26,10 @@ use crate::kernels::flex_buf::tensor;
 const PARALLEL_MACS: usize = 192 * 192 * 192;
 /// From this many multiply-adds in all, a batch of products runs one product per task.
 const BATCH_PARALLEL_MACS: usize = 128 * 128 * 128;
-/// Products of at most this many rows are matrix-vector products to the `gemm` crate, which
-/// runs them on one thread whatever the size: from [`SPLIT_MACS`] on, their columns are split
-/// between the threads in blocks of [`SPLIT_COLUMNS`] (the timestep MLP of a sampling step,
+/// Products of at most this many rows are split by columns between the threads in blocks of
+/// [`SPLIT_COLUMNS`] from [`SPLIT_MACS`] multiply-adds on. The `gemm` crate runs a one-row
+/// product as a matrix-vector product on one thread whatever its size, and products of a few
+/// rows below [`PARALLEL_MACS`] on one thread too (the timestep MLP of a sampling step,
 /// 1 × 1024 × 1024, reads 4 MiB of weights for 1 M multiply-adds: one core's memory bandwidth).
 const VECTOR_ROWS: usize = 4;
 /// See [`VECTOR_ROWS`].

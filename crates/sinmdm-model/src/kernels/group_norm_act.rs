@@ -150,8 +150,8 @@ mod fast {
         }
     }
 
-    /// Frames per task of the output pass: one sequence (a sampling batch of one) still
-    /// spreads over every thread.
+    /// Frames per task of the output pass: one sequence (a sampling batch of one) is
+    /// still spread over several threads (a 128-frame sequence makes 4 tasks).
     const ROWS_PER_TASK: usize = 32;
 
     /// Per-group mean and 1/√(var + eps) of one sequence `xb [F, C]` (two-pass variance).

@@ -141,8 +141,8 @@ mod fast {
         (t + k).checked_sub(1).filter(|&s| s < f)
     }
 
-    /// Output frames per task of the forward pass: one sequence (a sampling batch of one)
-    /// still spreads over every thread.
+    /// Output frames per task of the forward pass: one sequence (a sampling batch of
+    /// one) is still spread over several threads (a 128-frame sequence makes 4 tasks).
     const ROWS_PER_TASK: usize = 32;
 
     /// Output rows `t0..` of one sequence: the window weights into `wrows` (`[rows, H, 3]`) and

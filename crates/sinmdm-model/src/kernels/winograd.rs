@@ -180,6 +180,8 @@ fn input_tile(x: [&[f32]; N], out: &mut [f32]) {
     let (v23, v45) = rest.split_at_mut(2 * c);
     let (v2, v3) = v23.split_at_mut(c);
     let (v4, v5) = v45.split_at_mut(c);
+    // Every slice at length c, so that the loop runs without bounds checks (and vectorises).
+    let v5 = &mut v5[..c];
     let (x1, x2, x3, x4, x5) = (&x1[..c], &x2[..c], &x3[..c], &x4[..c], &x5[..c]);
     for j in 0..c {
         let (a0, a1, a2, a3, a4, a5) = (x0[j], x1[j], x2[j], x3[j], x4[j], x5[j]);
@@ -258,10 +260,13 @@ fn output_transform(m: &[f32], tiling: Tiling, cout: usize, bias: Option<&[f32]>
 /// `Aᵀ` of one tile's six product rows into its (up to) four output rows, plus the bias.
 #[multiversion(targets("x86_64+avx2+fma"))]
 fn write_tile(m: &[&[f32]; N], outs: [Option<&mut [f32]>; M], bias: &[f32]) {
-    let [m0, m1, m2, m3, m4, m5] = *m;
+    let c = bias.len();
+    // Every slice at length c, so that the loops run without bounds checks (and vectorise).
+    let [m0, m1, m2, m3, m4, m5] = m.map(|plane| &plane[..c]);
     match outs {
         [Some(y0), Some(y1), Some(y2), Some(y3)] => {
-            for j in 0..bias.len() {
+            let (y0, y1, y2, y3) = (&mut y0[..c], &mut y1[..c], &mut y2[..c], &mut y3[..c]);
+            for j in 0..c {
                 let (p, s) = (m1[j] + m2[j], m1[j] - m2[j]);
                 let (p2, s2) = (m3[j] + m4[j], m3[j] - m4[j]);
                 y0[j] = m0[j] + p + p2 + bias[j];
