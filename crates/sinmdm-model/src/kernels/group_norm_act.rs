@@ -94,7 +94,9 @@ mod fast {
 
     use crate::kernels::bridge::{self, Placement};
     use crate::kernels::fast_math::{silu, silu_grad};
-    use crate::kernels::flex_buf::{contiguous, tensor, values, zeros};
+    use crate::kernels::flex_buf::{contiguous, tensor, values};
+    use crate::kernels::unwritten::{Unwritten, assume_written_mut};
+    use std::mem::MaybeUninit;
 
     /// The fast path, or None if the tensors are not all on Flex.
     pub(super) fn group_norm_act(
@@ -204,7 +206,7 @@ mod fast {
     /// per-channel Σ_t gz·n and Σ_t gz.
     #[multiversion(targets("x86_64+avx2+fma"))]
     fn grad_pass_a<'k, const SILU: bool>(
-        gz: &mut [f32],
+        gz: &mut [MaybeUninit<f32>],
         xb: &[f32],
         gyb: &[f32],
         k: &ChannelCoefs<'k>,
@@ -234,7 +236,7 @@ mod fast {
                     } else {
                         gyr[ch]
                     };
-                    gr[ch] = g;
+                    gr[ch].write(g);
                     ps_c[ch] += g * ((v - m[ch]) * r[ch]);
                     pt_c[ch] += g;
                 }
@@ -282,7 +284,13 @@ mod fast {
 
     /// `y = act(x·a + d)` over whole rows of `c = a.len()` channels.
     #[multiversion(targets("x86_64+avx2+fma"))]
-    fn normalise_rows(y: &mut [f32], x: &[f32], a: &[f32], d: &[f32], act: Activation) {
+    fn normalise_rows(
+        y: &mut [MaybeUninit<f32>],
+        x: &[f32],
+        a: &[f32],
+        d: &[f32],
+        act: Activation,
+    ) {
         let c = a.len();
         let d = &d[..c];
         for (yr, xr) in y.chunks_exact_mut(c).zip(x.chunks_exact(c)) {
@@ -290,18 +298,19 @@ mod fast {
             match act {
                 Activation::Identity => {
                     for ch in 0..c {
-                        yr[ch] = xr[ch] * a[ch] + d[ch];
+                        yr[ch].write(xr[ch] * a[ch] + d[ch]);
                     }
                 }
                 Activation::Silu => {
                     for ch in 0..c {
-                        yr[ch] = silu(xr[ch] * a[ch] + d[ch]);
+                        yr[ch].write(silu(xr[ch] * a[ch] + d[ch]));
                     }
                 }
             }
         }
     }
 
+    #[allow(unsafe_code)] // The output's slots are all written: see the SAFETY note.
     fn forward(
         x: FlexTensor,
         scale: FlexTensor,
@@ -336,8 +345,9 @@ mod fast {
                 (a, d)
             })
             .collect();
-        let mut y = zeros(b * f * c);
-        y.par_chunks_mut(f * c)
+        let mut y = Unwritten::new(b * f * c);
+        y.slots()
+            .par_chunks_mut(f * c)
             .zip(xv.par_chunks(f * c))
             .zip(&coefs)
             .for_each(|((yb, xb), (a, d))| {
@@ -354,10 +364,13 @@ mod fast {
             mean,
             rstd,
         };
-        (tensor(y, &[b, f, c]), saved)
+        // SAFETY: the sequences' rows cover the buffer, and `normalise_rows` writes every
+        // channel of every row.
+        (tensor(unsafe { y.assume_written() }, &[b, f, c]), saved)
     }
 
     /// Gradients of (x, scale, shift).
+    #[allow(unsafe_code)] // The gradient's slots are all written: see the SAFETY notes.
     fn backward(saved: &Saved, gy: FlexTensor) -> (FlexTensor, FlexTensor, FlexTensor) {
         let Dims { b, f, c } = saved.dims;
         let g = saved.spec.groups;
@@ -367,8 +380,9 @@ mod fast {
         let (gyv, xv) = (values(&gy), values(&saved.x));
         let (sv, tv) = (values(&saved.scale), values(&saved.shift));
         let act = saved.spec.activation;
-        let mut gx = zeros(b * f * c);
+        let mut gx = Unwritten::new(b * f * c);
         let per_seq: Vec<(Vec<f32>, Vec<f32>)> = gx
+            .slots()
             .par_chunks_mut(f * c)
             .zip(xv.par_chunks(f * c).zip(gyv.par_chunks(f * c)))
             .enumerate()
@@ -388,6 +402,8 @@ mod fast {
                     Activation::Identity => grad_pass_a::<false>(gxb, xb, gyb, &coefs),
                     Activation::Silu => grad_pass_a::<true>(gxb, xb, gyb, &coefs),
                 };
+                // SAFETY: pass A wrote gz into every channel of every row of the sequence.
+                let gxb = unsafe { assume_written_mut(gxb) };
                 // Group sums of gn = gz·scale and gn·n, as per-channel constants.
                 let mut k1 = vec![0f32; c];
                 let mut k2 = vec![0f32; c];
@@ -417,7 +433,8 @@ mod fast {
             .flat_map(|(_, t)| t.iter().copied())
             .collect();
         (
-            tensor(gx, &[b, f, c]),
+            // SAFETY: every sequence's slots were written by pass A (and updated by pass B).
+            tensor(unsafe { gx.assume_written() }, &[b, f, c]),
             tensor(g_scale, &[b, c]),
             tensor(g_shift, &[b, c]),
         )

@@ -17,6 +17,8 @@ mod gemm;
 #[cfg(all(test, feature = "flex"))]
 mod test_util;
 #[cfg(feature = "flex")]
+mod unwritten;
+#[cfg(feature = "flex")]
 mod winograd;
 
 pub mod conv_k3;

@@ -28,9 +28,11 @@
 use burn_flex::FlexTensor;
 use multiversion::multiversion;
 use rayon::prelude::*;
+use std::mem::MaybeUninit;
 
 use crate::kernels::flex_buf::{contiguous, tensor, values, view, zeros};
 use crate::kernels::gemm::matmul;
+use crate::kernels::unwritten::Unwritten;
 
 /// Outputs per tile (the 4 of F(4, 3)).
 const M: usize = 4;
@@ -172,7 +174,7 @@ fn input_transform(x: &[f32], tiling: Tiling, c: usize) -> FlexTensor {
 
 /// `Bᵀ` of one tile's six input rows into its six rows of `V` (`out`, `6 · C`).
 #[multiversion(targets("x86_64+avx2+fma"))]
-fn input_tile(x: [&[f32]; N], out: &mut [f32]) {
+fn input_tile(x: [&[f32]; N], out: &mut [MaybeUninit<f32>]) {
     let [x0, x1, x2, x3, x4, x5] = x;
     let c = x0.len();
     let (v01, rest) = out.split_at_mut(2 * c);
@@ -185,36 +187,42 @@ fn input_tile(x: [&[f32]; N], out: &mut [f32]) {
     let (x1, x2, x3, x4, x5) = (&x1[..c], &x2[..c], &x3[..c], &x4[..c], &x5[..c]);
     for j in 0..c {
         let (a0, a1, a2, a3, a4, a5) = (x0[j], x1[j], x2[j], x3[j], x4[j], x5[j]);
-        v0[j] = 4.0 * a0 - 5.0 * a2 + a4;
-        v1[j] = -4.0 * (a1 + a2) + a3 + a4;
-        v2[j] = 4.0 * (a1 - a2) - a3 + a4;
-        v3[j] = 2.0 * (a3 - a1) + a4 - a2;
-        v4[j] = 2.0 * (a1 - a3) + a4 - a2;
-        v5[j] = 4.0 * a1 - 5.0 * a3 + a5;
+        v0[j].write(4.0 * a0 - 5.0 * a2 + a4);
+        v1[j].write(-4.0 * (a1 + a2) + a3 + a4);
+        v2[j].write(4.0 * (a1 - a2) - a3 + a4);
+        v3[j].write(2.0 * (a3 - a1) + a4 - a2);
+        v4[j].write(2.0 * (a1 - a3) + a4 - a2);
+        v5[j].write(4.0 * a1 - 5.0 * a3 + a5);
     }
 }
 
 /// A `[T, 6, C]` buffer filled tile by tile, in parallel, from `src [B, F, C]`: `fill` gets a
 /// reader of the tile's sequence (`row(Some(t))` is frame t, zeros past the clip or for `None`),
 /// the tile's first output frame `t0` and the tile's six rows to write.
+#[allow(unsafe_code)] // The buffer's slots are all written: see the SAFETY note.
 fn per_tile<F>(src: &[f32], tiling: Tiling, c: usize, fill: F) -> FlexTensor
 where
-    F: for<'r> Fn(&'r dyn Fn(Option<usize>) -> &'r [f32], usize, &mut [f32]) + Sync,
+    F: for<'r> Fn(&'r dyn Fn(Option<usize>) -> &'r [f32], usize, &mut [MaybeUninit<f32>]) + Sync,
 {
     let f = tiling.f;
     let zero = vec![0.0f32; c];
-    let mut buf = zeros(tiling.tiles() * N * c);
-    buf.par_chunks_mut(N * c).enumerate().for_each(|(n, out)| {
-        let (seq, t0) = tiling.locate(n);
-        let row = |t: Option<usize>| -> &[f32] {
-            match t.filter(|&t| t < f) {
-                Some(t) => &src[(seq * f + t) * c..(seq * f + t + 1) * c],
-                None => &zero,
-            }
-        };
-        fill(&row, t0, out);
-    });
-    tensor(buf, &[tiling.tiles(), N, c])
+    let mut buf = Unwritten::new(tiling.tiles() * N * c);
+    buf.slots()
+        .par_chunks_mut(N * c)
+        .enumerate()
+        .for_each(|(n, out)| {
+            let (seq, t0) = tiling.locate(n);
+            let row = |t: Option<usize>| -> &[f32] {
+                match t.filter(|&t| t < f) {
+                    Some(t) => &src[(seq * f + t) * c..(seq * f + t + 1) * c],
+                    None => &zero,
+                }
+            };
+            fill(&row, t0, out);
+        });
+    // SAFETY: every chunk is one tile's six rows, and `fill` (input_tile, gradient_tile) writes
+    // all 6 · C of them.
+    tensor(unsafe { buf.assume_written() }, &[tiling.tiles(), N, c])
 }
 
 /// The six GEMMs `M_l = V_l U_l`: `[6, T, Cout]`.
@@ -228,13 +236,15 @@ fn planes(buf: &FlexTensor, tiles: usize, c: usize) -> FlexTensor {
 }
 
 /// `y [B, F, Cout]` (plus `bias` if given) from the products `M [6, T, Cout]`: `Aᵀ M` per tile.
+#[allow(unsafe_code)] // The buffer's slots are all written: see the SAFETY note.
 fn output_transform(m: &[f32], tiling: Tiling, cout: usize, bias: Option<&[f32]>) -> Vec<f32> {
     let Tiling { f, d, .. } = tiling;
     let tiles = tiling.tiles();
     let zero = vec![0.0f32; cout];
     let bias = bias.unwrap_or(&zero);
-    let mut y = zeros(tiling.b * f * cout);
-    y.par_chunks_mut(f * cout)
+    let mut y = Unwritten::new(tiling.b * f * cout);
+    y.slots()
+        .par_chunks_mut(f * cout)
         .enumerate()
         .for_each(|(seq, ys)| {
             ys.par_chunks_mut(tiling.block() * cout)
@@ -249,17 +259,20 @@ fn output_transform(m: &[f32], tiling: Tiling, cout: usize, bias: Option<&[f32]>
                         // The tile's output rows r, r + d, r + 2d, r + 3d of the block (fewer at
                         // the clip's end).
                         let mut rows = block.chunks_exact_mut(cout).skip(r).step_by(d);
-                        let outs: [Option<&mut [f32]>; M] = std::array::from_fn(|_| rows.next());
+                        let outs: [Option<&mut [MaybeUninit<f32>]>; M] =
+                            std::array::from_fn(|_| rows.next());
                         write_tile(&planes, outs, bias);
                     }
                 });
         });
-    y
+    // SAFETY: the blocks cover every frame of every sequence, and in each block the tiles
+    // r = 0..d write rows r, r + d, r + 2d, … up to the block's end: every row, all Cout values.
+    unsafe { y.assume_written() }
 }
 
 /// `Aᵀ` of one tile's six product rows into its (up to) four output rows, plus the bias.
 #[multiversion(targets("x86_64+avx2+fma"))]
-fn write_tile(m: &[&[f32]; N], outs: [Option<&mut [f32]>; M], bias: &[f32]) {
+fn write_tile(m: &[&[f32]; N], outs: [Option<&mut [MaybeUninit<f32>]>; M], bias: &[f32]) {
     let c = bias.len();
     // Every slice at length c, so that the loops run without bounds checks (and vectorise).
     let [m0, m1, m2, m3, m4, m5] = m.map(|plane| &plane[..c]);
@@ -269,10 +282,10 @@ fn write_tile(m: &[&[f32]; N], outs: [Option<&mut [f32]>; M], bias: &[f32]) {
             for j in 0..c {
                 let (p, s) = (m1[j] + m2[j], m1[j] - m2[j]);
                 let (p2, s2) = (m3[j] + m4[j], m3[j] - m4[j]);
-                y0[j] = m0[j] + p + p2 + bias[j];
-                y1[j] = s + 2.0 * s2 + bias[j];
-                y2[j] = p + 4.0 * p2 + bias[j];
-                y3[j] = s + 8.0 * s2 + m5[j] + bias[j];
+                y0[j].write(m0[j] + p + p2 + bias[j]);
+                y1[j].write(s + 2.0 * s2 + bias[j]);
+                y2[j].write(p + 4.0 * p2 + bias[j]);
+                y3[j].write(s + 8.0 * s2 + m5[j] + bias[j]);
             }
         }
         partial => {
@@ -281,13 +294,15 @@ fn write_tile(m: &[&[f32]; N], outs: [Option<&mut [f32]>; M], bias: &[f32]) {
                 for (j, v) in out.iter_mut().enumerate() {
                     let (p, s) = (m1[j] + m2[j], m1[j] - m2[j]);
                     let (p2, s2) = (m3[j] + m4[j], m3[j] - m4[j]);
-                    *v = bias[j]
-                        + match i {
-                            0 => m0[j] + p + p2,
-                            1 => s + 2.0 * s2,
-                            2 => p + 4.0 * p2,
-                            _ => s + 8.0 * s2 + m5[j],
-                        };
+                    v.write(
+                        bias[j]
+                            + match i {
+                                0 => m0[j] + p + p2,
+                                1 => s + 2.0 * s2,
+                                2 => p + 4.0 * p2,
+                                _ => s + 8.0 * s2 + m5[j],
+                            },
+                    );
                 }
             }
         }
@@ -305,7 +320,7 @@ fn output_gradient_transform(gy: &[f32], tiling: Tiling, c: usize) -> FlexTensor
 
 /// `A` of one tile's four output-gradient rows into its six rows of `∂M` (`out`, `6 · C`).
 #[multiversion(targets("x86_64+avx2+fma"))]
-fn gradient_tile(g: [&[f32]; M], out: &mut [f32]) {
+fn gradient_tile(g: [&[f32]; M], out: &mut [MaybeUninit<f32>]) {
     let [g0, g1, g2, g3] = g;
     let c = g0.len();
     let (g1, g2, g3) = (&g1[..c], &g2[..c], &g3[..c]);
@@ -314,12 +329,12 @@ fn gradient_tile(g: [&[f32]; M], out: &mut [f32]) {
         let (a0, a1, a2, a3) = (g0[j], g1[j], g2[j], g3[j]);
         let (even, odd) = (a0 + a2, a1 + a3);
         let (even4, odd2) = (a0 + 4.0 * a2, 2.0 * a1 + 8.0 * a3);
-        out[j] = a0;
-        out[c + j] = even + odd;
-        out[2 * c + j] = even - odd;
-        out[3 * c + j] = even4 + odd2;
-        out[4 * c + j] = even4 - odd2;
-        out[5 * c + j] = a3;
+        out[j].write(a0);
+        out[c + j].write(even + odd);
+        out[2 * c + j].write(even - odd);
+        out[3 * c + j].write(even4 + odd2);
+        out[4 * c + j].write(even4 - odd2);
+        out[5 * c + j].write(a3);
     }
 }
 
