@@ -6,11 +6,12 @@
 //! both the zeroing and the copy run on the calling thread, the one that runs the autodiff
 //! graph. At the paper's training shape that was 11 % of a step's CPU samples, page faults
 //! included (`perf record` of `profile_step`), all of it serial. Here the output is written
-//! once, by the GEMM's own worker threads, which also take its first-touch page faults.
+//! once, by the tasks that compute it (one per block of rows or columns), which also take its
+//! first-touch page faults.
 //!
 //! `gemm::gemm` takes raw pointers and strides, hence the `unsafe` blocks of this
 //! file: every element either operand view addresses is checked to lie inside its storage first,
-//! the tasks of a product split by columns write disjoint columns of the output, and the output
+//! the tasks of a split product write disjoint rows or columns of the output, and the output
 //! is only marked initialised after the GEMM has written all of it (`read_dst = false`, K ≥ 1).
 
 #![allow(unsafe_code)]
@@ -24,6 +25,15 @@ use crate::kernels::flex_buf::tensor;
 
 /// Below this many multiply-adds one product runs on one thread (Flex's threshold).
 const PARALLEL_MACS: usize = 192 * 192 * 192;
+/// A product of more than [`BLOCK_SPLIT_ROWS`] rows is split into blocks of about this many
+/// rows (at least one block per thread), each its own single-threaded product, rather than
+/// left to the `gemm` crate's threads. Measured with 2 threads (one product in a loop, median
+/// of 15): [8192 × 768] · [768 × 256], a k=3 convolution of the paper's training step, from 120
+/// to 167 GFLOP/s; a weight gradient [768 × 8192] · [8192 × 256] from 146 to 178 (2 blocks);
+/// [2048 × 512] · [512 × 256] from 146 to 184; [8192 × 256] · [256 × 260] from 104 to 140.
+/// Each task packs all of `b` itself (a small share of its work at these shapes) and no thread
+/// waits on another between slices of K, as the crate's own threads do.
+const ROW_BLOCK: usize = 1024;
 /// From this many multiply-adds in all, a batch of products runs one product per task.
 const BATCH_PARALLEL_MACS: usize = 128 * 128 * 128;
 /// Products of at most this many rows are split by columns between the threads in blocks of
@@ -37,8 +47,8 @@ const SPLIT_MACS: usize = 64 * 1024;
 /// See [`VECTOR_ROWS`] (a multiple of the micro-kernel's width).
 const SPLIT_COLUMNS: usize = 64;
 /// Products of at most this many rows (one or two 128-frame sequences: a sampling step) are
-/// split by columns into one block per thread rather than left to the `gemm` crate's own
-/// threads. Each thread then packs only its half of the weights, and nothing runs on one
+/// split by columns into one block per thread rather than by rows (or left to the `gemm`
+/// crate's own threads). Each thread then packs only its half of the weights, and nothing runs on one
 /// thread first: the crate packs a weight whose output width is not a multiple of 8 (the QnA
 /// projection's 260 columns, the output convolution's 174) on the calling thread before it
 /// starts the others, and it waits for them after each slice of K. Measured on the paper's
@@ -160,7 +170,7 @@ pub(crate) fn matmul(lhs: FlexTensor, rhs: FlexTensor) -> FlexTensor {
         "matmul: a view reaches past its storage"
     );
     let mut out: Vec<f32> = Vec::with_capacity(batch * m * n);
-    let product = |i: usize, dst: &mut [MaybeUninit<f32>], parallelism: Parallelism| {
+    let product = |i: usize, dst: &mut [MaybeUninit<f32>]| {
         debug_assert_eq!(dst.len(), m * n);
         // SAFETY: both views were checked to address only elements inside their storage, and
         // `dst` holds exactly the m × n row-major output.
@@ -171,7 +181,6 @@ pub(crate) fn matmul(lhs: FlexTensor, rhs: FlexTensor) -> FlexTensor {
                 [m, n, k],
                 (a.matrix(if na == 1 { 0 } else { i }), &a),
                 (b.matrix(if nb == 1 { 0 } else { i }), &b),
-                parallelism,
             );
         }
     };
@@ -181,7 +190,7 @@ pub(crate) fn matmul(lhs: FlexTensor, rhs: FlexTensor) -> FlexTensor {
         spare
             .par_chunks_mut(m * n)
             .enumerate()
-            .for_each(|(i, dst)| product(i, dst, Parallelism::None));
+            .for_each(|(i, dst)| product(i, dst));
     } else if batch == 1
         && ((m <= VECTOR_ROWS && macs >= SPLIT_MACS)
             || (m <= BLOCK_SPLIT_ROWS && macs >= PARALLEL_MACS))
@@ -207,18 +216,34 @@ pub(crate) fn matmul(lhs: FlexTensor, rhs: FlexTensor) -> FlexTensor {
                     [m, cols, k],
                     (a.matrix(0), &a),
                     (b.data[b.offset + first * b.col_stride..].as_ptr(), &b),
-                    Parallelism::None,
+                );
+            }
+        });
+    } else if batch == 1 && macs >= PARALLEL_MACS {
+        // Row blocks of the one product, each a product of its own on one thread: block j is
+        // rows j·rows.. of the output and of `a`, times all of `b`.
+        let blocks = rayon::current_num_threads().max(m.div_ceil(ROW_BLOCK));
+        let rows = m.div_ceil(blocks);
+        let dst = SharedOutput(spare.as_mut_ptr().cast::<f32>());
+        (0..m.div_ceil(rows)).into_par_iter().for_each(|j| {
+            let first = j * rows;
+            let count = rows.min(m - first);
+            // SAFETY: as in `product`; the blocks cover disjoint rows of `out`, so no two tasks
+            // write the same element, and row `first` < m of `a` is inside it.
+            unsafe {
+                gemm_raw(
+                    dst.at(first * n),
+                    n,
+                    [count, n, k],
+                    (a.data[a.offset + first * a.row_stride..].as_ptr(), &a),
+                    (b.matrix(0), &b),
                 );
             }
         });
     } else {
-        let parallelism = if macs >= PARALLEL_MACS {
-            Parallelism::Rayon(0)
-        } else {
-            Parallelism::None
-        };
+        // Below the parallel threshold: each product on this thread.
         for (i, dst) in spare.chunks_mut(m * n).enumerate() {
-            product(i, dst, parallelism);
+            product(i, dst);
         }
     }
     // SAFETY: every product wrote its whole m × n block (K ≥ 1, `read_dst = false`).
@@ -227,7 +252,8 @@ pub(crate) fn matmul(lhs: FlexTensor, rhs: FlexTensor) -> FlexTensor {
 }
 
 /// `dst = lhs · rhs` for an `[m, cols]` output at row stride `dst_rs`, the operands at the
-/// strides of their [`Operand`]s, by the `gemm` crate (`read_dst = false`: only written).
+/// strides of their [`Operand`]s, by the `gemm` crate on the calling thread (`read_dst =
+/// false`: only written; `matmul` splits a large product into tasks).
 ///
 /// # Safety
 /// `dst` must be valid for writes of `m` rows of `cols` elements at row stride `dst_rs`, and
@@ -238,7 +264,6 @@ unsafe fn gemm_raw(
     [m, cols, k]: [usize; 3],
     (lhs, a): (*const f32, &Operand<'_>),
     (rhs, b): (*const f32, &Operand<'_>),
-    parallelism: Parallelism,
 ) {
     // SAFETY: the caller's guarantees are the GEMM's requirements.
     unsafe {
@@ -261,7 +286,7 @@ unsafe fn gemm_raw(
             false,
             false,
             false,
-            parallelism,
+            Parallelism::None,
         );
     }
 }
@@ -296,7 +321,7 @@ mod tests {
     }
 
     /// Against Flex's own matmul: dense, transposed and overlapping views, batched and
-    /// broadcast, large enough to take both parallel paths, and a K of 0.
+    /// broadcast, large enough to take every parallel path, and a K of 0.
     #[test]
     fn matches_flex_matmul_on_strided_batched_and_broadcast_operands() {
         let a = dense(37, 19, 0.0);
@@ -338,6 +363,20 @@ mod tests {
             let wt = view(&dense(1000, 300, 13.0), &[300, 1000], &[1, 300], 0);
             close(&matmul(x.clone(), wt.clone()), &flex_matmul(x, wt));
         }
+        // 2500 rows: split into row blocks (three of 834, 834 and 832 rows), the left side
+        // also as a transposed view and as a view at an offset, the right side transposed.
+        let (rows, k, n) = (2500, 60, 50);
+        let x = dense(rows, k, 14.0);
+        let w = dense(k, n, 15.0);
+        close(&matmul(x.clone(), w.clone()), &flex_matmul(x, w.clone()));
+        let xt = view(&dense(k, rows, 16.0), &[rows, k], &[1, rows as isize], 0);
+        let wt = view(&dense(n, k, 17.0), &[k, n], &[1, k as isize], 0);
+        close(&matmul(xt.clone(), wt.clone()), &flex_matmul(xt, wt));
+        let shifted = view(&dense(rows + 1, k, 18.0), &[rows, k], &[k as isize, 1], k);
+        close(
+            &matmul(shifted.clone(), w.clone()),
+            &flex_matmul(shifted, w),
+        );
         // An empty batch against a shared matrix: an empty result, nothing read.
         let e = matmul(tensor(vec![], &[0, 3, 4]), dense(4, 5, 10.0));
         assert_eq!(e.layout().shape().to_vec(), vec![0, 3, 5]);
