@@ -19,7 +19,6 @@
 use burn_flex::FlexTensor;
 use gemm::Parallelism;
 use rayon::prelude::*;
-use std::mem::MaybeUninit;
 
 use crate::kernels::flex_buf::tensor;
 
@@ -129,9 +128,11 @@ impl<'a> Operand<'a> {
         last.is_some_and(|end| end < self.data.len())
     }
 
-    /// Pointer to matrix `i` (which [`Self::fits`] has checked).
-    fn matrix(&self, i: usize) -> *const f32 {
-        self.data[self.offset + i * self.batch..].as_ptr()
+    /// Pointer to element (`row`, `col`) of matrix `i` (inside the storage, which
+    /// [`Self::fits`] has checked).
+    fn at(&self, i: usize, row: usize, col: usize) -> *const f32 {
+        self.data[self.offset + i * self.batch + row * self.row_stride + col * self.col_stride..]
+            .as_ptr()
     }
 }
 
@@ -170,85 +171,65 @@ pub(crate) fn matmul(lhs: FlexTensor, rhs: FlexTensor) -> FlexTensor {
         "matmul: a view reaches past its storage"
     );
     let mut out: Vec<f32> = Vec::with_capacity(batch * m * n);
-    let product = |i: usize, dst: &mut [MaybeUninit<f32>]| {
-        debug_assert_eq!(dst.len(), m * n);
-        // SAFETY: both views were checked to address only elements inside their storage, and
-        // `dst` holds exactly the m × n row-major output.
+    let dst = SharedOutput(out.spare_capacity_mut().as_mut_ptr().cast::<f32>());
+    // Block (r0, rows, c0, cols) of product i, on the calling thread.
+    let block = |i: usize, [r0, rows, c0, cols]: [usize; 4]| {
+        let (ia, ib) = (if na == 1 { 0 } else { i }, if nb == 1 { 0 } else { i });
+        // SAFETY: both views were checked to address only elements inside their storage, the
+        // block's first elements are inside them, and the block lies inside the capacity of
+        // `out` (batch × m × n); the blocks that run at the same time cover disjoint elements.
         unsafe {
             gemm_raw(
-                dst.as_mut_ptr().cast::<f32>(),
+                dst.at(i * m * n + r0 * n + c0),
                 n,
-                [m, n, k],
-                (a.matrix(if na == 1 { 0 } else { i }), &a),
-                (b.matrix(if nb == 1 { 0 } else { i }), &b),
+                [rows, cols, k],
+                (a.at(ia, r0, 0), &a),
+                (b.at(ib, 0, c0), &b),
             );
         }
     };
+    let whole = [0, m, 0, n];
     let macs = m * n * k;
-    let spare = &mut out.spare_capacity_mut()[..batch * m * n];
-    if batch > 1 && macs * batch >= BATCH_PARALLEL_MACS {
-        spare
-            .par_chunks_mut(m * n)
-            .enumerate()
-            .for_each(|(i, dst)| product(i, dst));
-    } else if batch == 1
-        && ((m <= VECTOR_ROWS && macs >= SPLIT_MACS)
-            || (m <= BLOCK_SPLIT_ROWS && macs >= PARALLEL_MACS))
+    if (macs >= PARALLEL_MACS && (batch == 1 || m > BLOCK_SPLIT_ROWS))
+        || (batch == 1 && m <= VECTOR_ROWS && macs >= SPLIT_MACS)
     {
-        // Column blocks of the one product, each written by one task: block j is columns
-        // j·block.. of every row, at the output's row stride.
-        let block = if m <= VECTOR_ROWS {
-            SPLIT_COLUMNS
+        // Large products one after the other, each split between the threads, which then
+        // share the product's right-hand matrix in the caches. The six Winograd products of a
+        // paper training step ([2048 × 256] · [256 × 256]): 157 against 145 GFLOP/s for one
+        // product per task in isolation, and the step 0.98–0.99× (12 alternating pairs). A
+        // batch of products of at most 256 rows (the Winograd weight gradients) stays one
+        // product per task: split by columns, the step took 1.02×.
+        let threads = rayon::current_num_threads();
+        let blocks: Vec<[usize; 4]> = if m <= VECTOR_ROWS {
+            column_blocks(m, n, SPLIT_COLUMNS)
+        } else if m <= BLOCK_SPLIT_ROWS {
+            column_blocks(m, n, n.div_ceil(threads).next_multiple_of(16))
         } else {
-            n.div_ceil(rayon::current_num_threads())
-                .next_multiple_of(16)
+            let rows = m.div_ceil(threads.max(m.div_ceil(ROW_BLOCK)));
+            (0..m.div_ceil(rows))
+                .map(|j| [j * rows, rows.min(m - j * rows), 0, n])
+                .collect()
         };
-        let dst = SharedOutput(spare.as_mut_ptr().cast::<f32>());
-        (0..n.div_ceil(block)).into_par_iter().for_each(|j| {
-            let first = j * block;
-            let cols = block.min(n - first);
-            // SAFETY: as in `product`; the blocks cover disjoint columns of `out`, so no two
-            // tasks write the same element, and column `first` < n of `b` is inside it.
-            unsafe {
-                gemm_raw(
-                    dst.at(first),
-                    n,
-                    [m, cols, k],
-                    (a.matrix(0), &a),
-                    (b.data[b.offset + first * b.col_stride..].as_ptr(), &b),
-                );
-            }
-        });
-    } else if batch == 1 && macs >= PARALLEL_MACS {
-        // Row blocks of the one product, each a product of its own on one thread: block j is
-        // rows j·rows.. of the output and of `a`, times all of `b`.
-        let blocks = rayon::current_num_threads().max(m.div_ceil(ROW_BLOCK));
-        let rows = m.div_ceil(blocks);
-        let dst = SharedOutput(spare.as_mut_ptr().cast::<f32>());
-        (0..m.div_ceil(rows)).into_par_iter().for_each(|j| {
-            let first = j * rows;
-            let count = rows.min(m - first);
-            // SAFETY: as in `product`; the blocks cover disjoint rows of `out`, so no two tasks
-            // write the same element, and row `first` < m of `a` is inside it.
-            unsafe {
-                gemm_raw(
-                    dst.at(first * n),
-                    n,
-                    [count, n, k],
-                    (a.data[a.offset + first * a.row_stride..].as_ptr(), &a),
-                    (b.matrix(0), &b),
-                );
-            }
-        });
-    } else {
-        // Below the parallel threshold: each product on this thread.
-        for (i, dst) in spare.chunks_mut(m * n).enumerate() {
-            product(i, dst);
+        for i in 0..batch {
+            blocks.par_iter().for_each(|&bl| block(i, bl));
         }
+    } else if batch > 1 && macs * batch >= BATCH_PARALLEL_MACS {
+        (0..batch).into_par_iter().for_each(|i| block(i, whole));
+    } else {
+        // Below the parallel thresholds: each product on this thread.
+        (0..batch).for_each(|i| block(i, whole));
     }
     // SAFETY: every product wrote its whole m × n block (K ≥ 1, `read_dst = false`).
     unsafe { out.set_len(batch * m * n) };
     tensor(out, &shape)
+}
+
+/// Column blocks `[0, m, first, cols]` of `width` columns (the last one shorter) covering an
+/// `m × n` output.
+fn column_blocks(m: usize, n: usize, width: usize) -> Vec<[usize; 4]> {
+    (0..n.div_ceil(width))
+        .map(|j| [0, m, j * width, width.min(n - j * width)])
+        .collect()
 }
 
 /// `dst = lhs · rhs` for an `[m, cols]` output at row stride `dst_rs`, the operands at the
@@ -348,6 +329,16 @@ mod tests {
             0,
         );
         let u = tensor(values(&dense(6 * c, n, 7.0)).to_vec(), &[6, c, n]);
+        close(&matmul(planes.clone(), u.clone()), &flex_matmul(planes, u));
+        // The same with products large enough to run one after the other, in row blocks.
+        let (t, c, n) = (1100, 80, 96);
+        let planes = view(
+            &dense(t, 6 * c, 6.5),
+            &[6, t, c],
+            &[c as isize, (6 * c) as isize, 1],
+            0,
+        );
+        let u = tensor(values(&dense(6 * c, n, 7.5)).to_vec(), &[6, c, n]);
         close(&matmul(planes.clone(), u.clone()), &flex_matmul(planes, u));
         // A rank-3 batch times one shared matrix, large enough for a multi-threaded product.
         let x = tensor(values(&dense(2 * 256, 256, 8.0)).to_vec(), &[2, 256, 256]);
