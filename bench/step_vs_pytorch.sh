@@ -66,8 +66,9 @@ PY
   echo "its kernel-3 convolutions in Winograd F(4, 3) from 512 rows (about half their products) and its QnA key"
   echo "projections folded into the query (C × H instead of C × C per frame; UNetConfig::train_step_flops_multiplied)."
   echo "\`GEMM\` is one large f32 product of the step's dominant shape ([B·F, 3·W] × [3·W, W], a k=3 convolution as"
-  echo "a GEMM) in each library, same threads, same run (bench/torch_gemm.py for PyTorch). \`floor\` = multiplied GFLOP"
-  echo "at the faster of the two GEMM rates: no implementation of these algorithms on these cores beats it."
+  echo "a GEMM) in each library, same threads, same run (bench/torch_gemm.py for PyTorch; for sinmdm the fused linear op,"
+  echo "the product path of the network's own layers). \`floor\` = multiplied GFLOP at the faster of the two GEMM rates:"
+  echo "no implementation of these algorithms that multiplies at that rate beats it."
   echo "\`best possible ratio\` = floor / PyTorch step."
   echo
   echo "| config | train GFLOP | multiplied GFLOP | PyTorch GEMM GFLOP/s | sinmdm GEMM GFLOP/s | PyTorch train GFLOP/s | sinmdm train GFLOP/s | floor ms | best possible ratio |"

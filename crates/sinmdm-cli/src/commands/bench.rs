@@ -9,6 +9,7 @@ use crate::commands::device_of;
 use anyhow::{Result, bail};
 use sinmdm::model::config::UNetConfig;
 use sinmdm::model::features::{FeatureBatch, Features};
+use sinmdm::model::kernels::linear::linear;
 use sinmdm::model::model_file::ModelSource;
 use sinmdm::model::sampler::{Denoiser, NetworkDenoiser};
 use sinmdm::model::schedule::timesteps_evenly;
@@ -92,15 +93,18 @@ fn step(a: BenchStepArgs) -> Result<()> {
         Ok(())
     })?;
     // The arithmetic roofline: one large matrix product of the shape that dominates the step
-    // (a k=3 convolution as a GEMM, [B·F, 3·W] × [3·W, W]) on the same device. A step cannot
+    // (a k=3 convolution as a GEMM, [B·F, 3·W] × [3·W, W]) on the same device, through the
+    // product path the network's own layers take (the fused linear op: on the CPU, our
+    // blocking over the `gemm` crate, faster at this shape than Burn's matmul). A step cannot
     // run faster than its FLOPs at this rate, whatever the kernels around the products do.
     let (m, k, n) = (a.batch * a.frames, 3 * a.width, a.width);
     let gemm_ms = {
         use burn::tensor::{Distribution, Tensor};
-        let lhs = Tensor::<2>::random([m, k], Distribution::Default, &device);
+        let lhs = Tensor::<3>::random([1, m, k], Distribution::Default, &device);
         let rhs = Tensor::<2>::random([k, n], Distribution::Default, &device);
+        let bias = Tensor::<1>::zeros([n], &device);
         median_ms(a.iters, || {
-            let _ = lhs.clone().matmul(rhs.clone()).into_data();
+            let _ = linear(lhs.clone(), rhs.clone(), bias.clone(), None).into_data();
             Ok(())
         })?
     };
