@@ -33,6 +33,14 @@ const PARALLEL_MACS: usize = 192 * 192 * 192;
 /// Each task packs all of `b` itself (a small share of its work at these shapes) and no thread
 /// waits on another between slices of K, as the crate's own threads do.
 const ROW_BLOCK: usize = 1024;
+/// A product of at most [`BLOCK_SPLIT_ROWS`] rows whose K is at least this many times its
+/// larger output side (a weight gradient: [256 × 8192] · [8192 × 256] at the paper's training
+/// shape) is split along K, one part per thread, and the parts added: split by columns, each
+/// thread packed the whole of the long left operand. Measured with 2 threads in isolation:
+/// 116 → 148 GFLOP/s at [256 × 8192] · [8192 × 256], 114 → 143 with 260 columns.
+const LONG_K: usize = 8;
+/// The least depth of one part of a K split.
+const MIN_PART_K: usize = 256;
 /// From this many multiply-adds in all, a batch of products runs one product per task.
 const BATCH_PARALLEL_MACS: usize = 128 * 128 * 128;
 /// Products of at most this many rows are split by columns between the threads in blocks of
@@ -190,6 +198,16 @@ pub(crate) fn matmul(lhs: FlexTensor, rhs: FlexTensor) -> FlexTensor {
     };
     let whole = [0, m, 0, n];
     let macs = m * n * k;
+    let threads = rayon::current_num_threads();
+    if batch == 1
+        && (VECTOR_ROWS + 1..=BLOCK_SPLIT_ROWS).contains(&m)
+        && macs >= PARALLEL_MACS
+        && k >= LONG_K * m.max(n)
+        && threads > 1
+    {
+        out = k_split(&a, &b, [m, k, n], threads, out);
+        return tensor(out, &shape);
+    }
     if (macs >= PARALLEL_MACS && (batch == 1 || m > BLOCK_SPLIT_ROWS))
         || (batch == 1 && m <= VECTOR_ROWS && macs >= SPLIT_MACS)
     {
@@ -199,7 +217,6 @@ pub(crate) fn matmul(lhs: FlexTensor, rhs: FlexTensor) -> FlexTensor {
         // product per task in isolation, and the step 0.98–0.99× (12 alternating pairs). A
         // batch of products of at most 256 rows (the Winograd weight gradients) stays one
         // product per task: split by columns, the step took 1.02×.
-        let threads = rayon::current_num_threads();
         let blocks: Vec<[usize; 4]> = if m <= VECTOR_ROWS {
             column_blocks(m, n, SPLIT_COLUMNS)
         } else if m <= BLOCK_SPLIT_ROWS {
@@ -222,6 +239,56 @@ pub(crate) fn matmul(lhs: FlexTensor, rhs: FlexTensor) -> FlexTensor {
     // SAFETY: every product wrote its whole m × n block (K ≥ 1, `read_dst = false`).
     unsafe { out.set_len(batch * m * n) };
     tensor(out, &shape)
+}
+
+/// One `[m, k] × [k, n]` product (matrix 0 of each operand) split along K into one part per
+/// thread (each at least [`MIN_PART_K`] deep): part 0 written into `out`'s capacity, the others
+/// into buffers of their own, then added to it. Returns `out`, now holding the m × n product.
+fn k_split(
+    a: &Operand<'_>,
+    b: &Operand<'_>,
+    [m, k, n]: [usize; 3],
+    threads: usize,
+    mut out: Vec<f32>,
+) -> Vec<f32> {
+    let parts = threads.min(k / MIN_PART_K).max(1);
+    let depth = k.div_ceil(parts);
+    let mut rest: Vec<Vec<f32>> = (1..parts).map(|_| Vec::with_capacity(m * n)).collect();
+    let targets: Vec<SharedOutput> = std::iter::once(&mut out)
+        .chain(rest.iter_mut())
+        .map(|v| SharedOutput(v.spare_capacity_mut().as_mut_ptr().cast::<f32>()))
+        .collect();
+    (0..parts).into_par_iter().for_each(|p| {
+        let k0 = p * depth;
+        let kn = depth.min(k - k0);
+        // SAFETY: both views were checked to address only elements inside their storage, row
+        // 0 / column k0 < k of `a` and row k0 of `b` are inside them, and each part writes the
+        // whole m × n capacity of its own buffer (kn ≥ 1, as k0 < k).
+        unsafe {
+            gemm_raw(
+                targets[p].at(0),
+                n,
+                [m, n, kn],
+                (a.at(0, 0, k0), a),
+                (b.at(0, k0, 0), b),
+            );
+        }
+    });
+    // SAFETY: every part wrote all m × n elements of its buffer.
+    unsafe {
+        out.set_len(m * n);
+        for r in &mut rest {
+            r.set_len(m * n);
+        }
+    }
+    out.par_chunks_mut(n).enumerate().for_each(|(row, dst)| {
+        for r in &rest {
+            for (d, v) in dst.iter_mut().zip(&r[row * n..(row + 1) * n]) {
+                *d += v;
+            }
+        }
+    });
+    out
 }
 
 /// Column blocks `[0, m, first, cols]` of `width` columns (the last one shorter) covering an
@@ -368,6 +435,14 @@ mod tests {
             &matmul(shifted.clone(), w.clone()),
             &flex_matmul(shifted, w),
         );
+        // A weight gradient's shape, [64 × 4099] · [4099 × 48]: split along K into two parts
+        // (2050 and 2049 deep), the left side also as a transposed view.
+        let (m, k, n) = (64, 4099, 48);
+        let x = dense(m, k, 19.0);
+        let g = dense(k, n, 20.0);
+        close(&matmul(x.clone(), g.clone()), &flex_matmul(x, g.clone()));
+        let xt = view(&dense(k, m, 21.0), &[m, k], &[1, m as isize], 0);
+        close(&matmul(xt.clone(), g.clone()), &flex_matmul(xt, g));
         // An empty batch against a shared matrix: an empty result, nothing read.
         let e = matmul(tensor(vec![], &[0, 3, 4]), dense(4, 5, 10.0));
         assert_eq!(e.layout().shape().to_vec(), vec![0, 3, 5]);
