@@ -9,7 +9,7 @@
 //!
 //! ```text
 //! tile (q, r):  outputs t0 + i·d, i = 0..4;   inputs t0 + (l − 1)·d, l = 0..6;   t0 = 4dq + r
-//! V_l = Σ_m Bᵀ[l, m] x_m          (input transform, per tile,  [T, 6, Cin])
+//! V_l = Σ_m Bᵀ[l, m] x_m          (input transform, per tile,  [6, T, Cin])
 //! U_l = Σ_k G[l, k] W_k           (weight transform,            [6, Cin, Cout])
 //! M_l = V_l U_l                   (six GEMMs, one batched call, [6, T, Cout])
 //! y_i = Σ_l Aᵀ[i, l] M_l          (output transform, per tile)
@@ -38,6 +38,8 @@ use crate::kernels::unwritten::Unwritten;
 const M: usize = 4;
 /// Inputs per tile and GEMMs per convolution (M + 3 − 1).
 const N: usize = 6;
+/// Tiles per task of the input and output-gradient transforms (64 KiB of each plane at C = 256).
+const TILES_PER_TASK: usize = 64;
 
 /// `G`, the 6 × 3 filter transform.
 const G: [[f64; 3]; N] = [
@@ -162,7 +164,7 @@ fn transform_row(out: &mut [f32], taps: &[f32], flip: bool) {
     }
 }
 
-/// `V [T, 6, C]`: the input transform `Bᵀ x` of every tile of `x [B, F, C]`.
+/// `V [6, T, C]`: the input transform `Bᵀ x` of every tile of `x [B, F, C]`.
 fn input_transform(x: &[f32], tiling: Tiling, c: usize) -> FlexTensor {
     let d = tiling.d;
     per_tile(x, tiling, c, |row, t0, out| {
@@ -172,18 +174,13 @@ fn input_transform(x: &[f32], tiling: Tiling, c: usize) -> FlexTensor {
     })
 }
 
-/// `Bᵀ` of one tile's six input rows into its six rows of `V` (`out`, `6 · C`).
+/// `Bᵀ` of one tile's six input rows into its row of each of `V`'s six planes (`C` each).
 #[multiversion(targets("x86_64+avx2+fma"))]
-fn input_tile(x: [&[f32]; N], out: &mut [MaybeUninit<f32>]) {
+fn input_tile(x: [&[f32]; N], out: [&mut [MaybeUninit<f32>]; N]) {
     let [x0, x1, x2, x3, x4, x5] = x;
     let c = x0.len();
-    let (v01, rest) = out.split_at_mut(2 * c);
-    let (v0, v1) = v01.split_at_mut(c);
-    let (v23, v45) = rest.split_at_mut(2 * c);
-    let (v2, v3) = v23.split_at_mut(c);
-    let (v4, v5) = v45.split_at_mut(c);
     // Every slice at length c, so that the loop runs without bounds checks (and vectorises).
-    let v5 = &mut v5[..c];
+    let [v0, v1, v2, v3, v4, v5] = out.map(|plane| &mut plane[..c]);
     let (x1, x2, x3, x4, x5) = (&x1[..c], &x2[..c], &x3[..c], &x4[..c], &x5[..c]);
     for j in 0..c {
         let (a0, a1, a2, a3, a4, a5) = (x0[j], x1[j], x2[j], x3[j], x4[j], x5[j]);
@@ -196,43 +193,59 @@ fn input_tile(x: [&[f32]; N], out: &mut [MaybeUninit<f32>]) {
     }
 }
 
-/// A `[T, 6, C]` buffer filled tile by tile, in parallel, from `src [B, F, C]`: `fill` gets a
-/// reader of the tile's sequence (`row(Some(t))` is frame t, zeros past the clip or for `None`),
-/// the tile's first output frame `t0` and the tile's six rows to write.
+/// A `[6, T, C]` buffer (six planes, one row per tile in each) filled tile by tile, in
+/// parallel, from `src [B, F, C]`: `fill` gets a reader of the tile's sequence (`row(Some(t))`
+/// is frame t, zeros past the clip or for `None`), the tile's first output frame `t0` and the
+/// tile's row of each plane to write. Planes rather than a `[T, 6, C]` buffer: the GEMMs then
+/// read contiguous matrices (the six products of a paper training step at 143–147 against
+/// 133–135 GFLOP/s in isolation).
 #[allow(unsafe_code)] // The buffer's slots are all written: see the SAFETY note.
 fn per_tile<F>(src: &[f32], tiling: Tiling, c: usize, fill: F) -> FlexTensor
 where
-    F: for<'r> Fn(&'r dyn Fn(Option<usize>) -> &'r [f32], usize, &mut [MaybeUninit<f32>]) + Sync,
+    F: for<'r> Fn(&'r dyn Fn(Option<usize>) -> &'r [f32], usize, [&mut [MaybeUninit<f32>]; N])
+        + Sync,
 {
-    let f = tiling.f;
+    let (f, tiles) = (tiling.f, tiling.tiles());
     let zero = vec![0.0f32; c];
-    let mut buf = Unwritten::new(tiling.tiles() * N * c);
-    buf.slots()
-        .par_chunks_mut(N * c)
-        .enumerate()
-        .for_each(|(n, out)| {
-            let (seq, t0) = tiling.locate(n);
+    let mut buf = Unwritten::new(N * tiles * c);
+    // One task per run of TILES_PER_TASK tiles, holding its rows of all six planes.
+    let mut chunks: Vec<_> = buf
+        .slots()
+        .chunks_mut(tiles * c)
+        .map(|plane| plane.chunks_mut(TILES_PER_TASK * c))
+        .collect();
+    let mut tasks: Vec<[&mut [MaybeUninit<f32>]; N]> = Vec::new();
+    loop {
+        let rows: Option<Vec<_>> = chunks.iter_mut().map(Iterator::next).collect();
+        let Some(Ok(rows)) = rows.map(<[_; N]>::try_from) else {
+            break;
+        };
+        tasks.push(rows);
+    }
+    tasks.into_par_iter().enumerate().for_each(|(j, mut rows)| {
+        for i in 0..rows[0].len() / c {
+            let (seq, t0) = tiling.locate(j * TILES_PER_TASK + i);
             let row = |t: Option<usize>| -> &[f32] {
                 match t.filter(|&t| t < f) {
                     Some(t) => &src[(seq * f + t) * c..(seq * f + t + 1) * c],
                     None => &zero,
                 }
             };
-            fill(&row, t0, out);
-        });
-    // SAFETY: every chunk is one tile's six rows, and `fill` (input_tile, gradient_tile) writes
-    // all 6 · C of them.
-    tensor(unsafe { buf.assume_written() }, &[tiling.tiles(), N, c])
+            fill(
+                &row,
+                t0,
+                rows.each_mut().map(|p| &mut p[i * c..(i + 1) * c]),
+            );
+        }
+    });
+    // SAFETY: the tasks cover every tile (each plane has `tiles` rows, cut into the same runs),
+    // and `fill` (input_tile, gradient_tile) writes all C values of the tile's row in each plane.
+    tensor(unsafe { buf.assume_written() }, &[N, tiles, c])
 }
 
 /// The six GEMMs `M_l = V_l U_l`: `[6, T, Cout]`.
-fn products(v: &FlexTensor, u: FlexTensor, tiles: usize, cin: usize) -> FlexTensor {
-    contiguous(matmul(planes(v, tiles, cin), u))
-}
-
-/// A per-tile buffer `[T, 6, C]` viewed as its six planes `[6, T, C]` (no copy).
-fn planes(buf: &FlexTensor, tiles: usize, c: usize) -> FlexTensor {
-    view(buf, &[N, tiles, c], &[c as isize, (N * c) as isize, 1], 0)
+fn products(v: &FlexTensor, u: FlexTensor) -> FlexTensor {
+    contiguous(matmul(v.clone(), u))
 }
 
 /// `y [B, F, Cout]` (plus `bias` if given) from the products `M [6, T, Cout]`: `Aᵀ M` per tile.
@@ -309,7 +322,7 @@ fn write_tile(m: &[&[f32]; N], outs: [Option<&mut [MaybeUninit<f32>]>; M], bias:
     }
 }
 
-/// `∂M [T, 6, Cout]`: `A ∂y` per tile of `gy [B, F, Cout]` (frames past the end read as zero).
+/// `∂M [6, T, Cout]`: `A ∂y` per tile of `gy [B, F, Cout]` (frames past the end read as zero).
 fn output_gradient_transform(gy: &[f32], tiling: Tiling, c: usize) -> FlexTensor {
     let d = tiling.d;
     per_tile(gy, tiling, c, |row, t0, out| {
@@ -318,23 +331,23 @@ fn output_gradient_transform(gy: &[f32], tiling: Tiling, c: usize) -> FlexTensor
     })
 }
 
-/// `A` of one tile's four output-gradient rows into its six rows of `∂M` (`out`, `6 · C`).
+/// `A` of one tile's four output-gradient rows into its row of each of `∂M`'s six planes.
 #[multiversion(targets("x86_64+avx2+fma"))]
-fn gradient_tile(g: [&[f32]; M], out: &mut [MaybeUninit<f32>]) {
+fn gradient_tile(g: [&[f32]; M], out: [&mut [MaybeUninit<f32>]; N]) {
     let [g0, g1, g2, g3] = g;
     let c = g0.len();
     let (g1, g2, g3) = (&g1[..c], &g2[..c], &g3[..c]);
-    let out = &mut out[..N * c];
+    let [o0, o1, o2, o3, o4, o5] = out.map(|plane| &mut plane[..c]);
     for j in 0..c {
         let (a0, a1, a2, a3) = (g0[j], g1[j], g2[j], g3[j]);
         let (even, odd) = (a0 + a2, a1 + a3);
         let (even4, odd2) = (a0 + 4.0 * a2, 2.0 * a1 + 8.0 * a3);
-        out[j].write(a0);
-        out[c + j].write(even + odd);
-        out[2 * c + j].write(even - odd);
-        out[3 * c + j].write(even4 + odd2);
-        out[4 * c + j].write(even4 - odd2);
-        out[5 * c + j].write(a3);
+        o0[j].write(a0);
+        o1[j].write(even + odd);
+        o2[j].write(even - odd);
+        o3[j].write(even4 + odd2);
+        o4[j].write(even4 - odd2);
+        o5[j].write(a3);
     }
 }
 
@@ -354,12 +367,12 @@ pub(crate) fn convolve(
     [cin, cout]: [usize; 2],
 ) -> Convolved {
     let v = input_transform(x, tiling, cin);
-    let m = products(&v, u, tiling.tiles(), cin);
+    let m = products(&v, u);
     let y = output_transform(values(&m), tiling, cout, bias);
     Convolved { y, v }
 }
 
-/// `∂w [Cout, Cin, 3]` from the saved input transform `V [T, 6, Cin]` and `gy [B, F, Cout]`.
+/// `∂w [Cout, Cin, 3]` from the saved input transform `V [6, T, Cin]` and `gy [B, F, Cout]`.
 pub(crate) fn weight_gradient(
     v: &FlexTensor,
     gy: &[f32],
@@ -372,10 +385,10 @@ pub(crate) fn weight_gradient(
     let gm_t = view(
         &gm,
         &[N, cout, tiles],
-        &[cout as isize, 1, (N * cout) as isize],
+        &[(tiles * cout) as isize, 1, cout as isize],
         0,
     );
-    let du_t = contiguous(matmul(gm_t, planes(v, tiles, cin)));
+    let du_t = contiguous(matmul(gm_t, v.clone()));
     let du_t = values(&du_t);
     let mut gw = vec![0.0f32; cout * cin * 3];
     gw.par_chunks_mut(cin * 3).enumerate().for_each(|(o, row)| {
@@ -436,7 +449,7 @@ mod tests {
         assert_eq!(tiling.tiles(), 1);
         let v = input_transform(&frames, tiling, 1);
         let u = weight_transform(&tensor(taps.to_vec(), &[1, 1, 3]));
-        let m = products(&v, u, tiling.tiles(), 1);
+        let m = products(&v, u);
         let y = output_transform(values(&m), tiling, 1, Some(&[0.125]));
         let padded = [0.0, frames[0], frames[1], frames[2], frames[3], 0.0];
         for (i, got) in y.iter().enumerate() {
