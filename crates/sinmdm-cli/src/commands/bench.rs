@@ -95,8 +95,10 @@ fn step(a: BenchStepArgs) -> Result<()> {
     // The arithmetic roofline: one large matrix product of the shape that dominates the step
     // (a k=3 convolution as a GEMM, [B·F, 3·W] × [3·W, W]) on the same device, through the
     // product path the network's own layers take (the fused linear op: on the CPU, our
-    // blocking over the `gemm` crate, faster at this shape than Burn's matmul). A step cannot
-    // run faster than its FLOPs at this rate, whatever the kernels around the products do.
+    // blocking over the `gemm` crate, faster at this shape than Burn's matmul). Its timing
+    // includes the op's (zero) bias add, a pass over the output, so the rate is a little low
+    // and the floor a little high. A step cannot run faster than its FLOPs at this rate,
+    // whatever the kernels around the products do.
     let (m, k, n) = (a.batch * a.frames, 3 * a.width, a.width);
     let gemm_ms = {
         use burn::tensor::{Distribution, Tensor};

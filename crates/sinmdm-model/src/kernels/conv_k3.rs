@@ -218,7 +218,7 @@ mod fast {
     #[derive(Clone, Debug)]
     struct WinogradSaved {
         dims: Dims,
-        /// The input's transform `[T, 6, Cin]` (for ∂w).
+        /// The input's transform `[6, T, Cin]` (for ∂w).
         v: FlexTensor,
         /// The weight `[Cout, Cin, 3]` (for ∂x).
         w: FlexTensor,
@@ -617,6 +617,8 @@ mod tests {
             [1, 1, 4, 4, 1],
             [3, 23, 16, 8, 5],
             [2, 128, 256, 256, 4],
+            // 76 tiles: two transform tasks of 64 tiles, the second short.
+            [2, 150, 8, 8, 1],
         ] {
             check(Algorithm::Winograd, shape, 1e-5);
         }
@@ -657,6 +659,20 @@ mod tests {
         assert_eq!(Algorithm::for_shape(1, 128, 1), Algorithm::Im2col);
         // 64 sequences of 30 frames at d = 20: 20 tiles each, 1.33× im2col's multiplies.
         assert_eq!(Algorithm::for_shape(64, 30, 20), Algorithm::Im2col);
+    }
+
+    /// No sequence in, none out, on either algorithm and with autodiff.
+    #[test]
+    fn an_empty_batch_gives_an_empty_output() {
+        for dev in [Device::flex(), Device::flex().autodiff()] {
+            for algorithm in BOTH {
+                let x = Tensor::<3>::zeros([0, 16, 4], &dev);
+                let w = Tensor::<3>::zeros([5, 4, 3], &dev);
+                let b = Tensor::<1>::zeros([5], &dev);
+                let y = conv_k3_dilated_with(x, w, b, 1, algorithm);
+                assert_eq!(y.dims(), [0, 16, 5], "{algorithm:?}");
+            }
+        }
     }
 
     #[test]

@@ -39,9 +39,11 @@ const ROW_BLOCK: usize = 1024;
 /// thread packed the whole of the long left operand. Measured with 2 threads in isolation:
 /// 116 → 148 GFLOP/s at [256 × 8192] · [8192 × 256], 114 → 143 with 260 columns.
 const LONG_K: usize = 8;
-/// The least depth of one part of a K split.
+/// The least depth of a K split's parts but the last (which may be shallower).
 const MIN_PART_K: usize = 256;
-/// From this many multiply-adds in all, a batch of products runs one product per task.
+/// From this many multiply-adds in all, a batch of products runs in parallel: one product per
+/// task, or (products of more than [`BLOCK_SPLIT_ROWS`] rows and [`PARALLEL_MACS`] each) product
+/// after product in row blocks.
 const BATCH_PARALLEL_MACS: usize = 128 * 128 * 128;
 /// Products of at most this many rows are split by columns between the threads in blocks of
 /// [`SPLIT_COLUMNS`] from [`SPLIT_MACS`] multiply-adds on. The `gemm` crate runs a one-row
@@ -54,16 +56,16 @@ const SPLIT_MACS: usize = 64 * 1024;
 /// See [`VECTOR_ROWS`] (a multiple of the micro-kernel's width).
 const SPLIT_COLUMNS: usize = 64;
 /// Products of at most this many rows (one or two 128-frame sequences: a sampling step) are
-/// split by columns into one block per thread rather than by rows (or left to the `gemm`
-/// crate's own threads). Each thread then packs only its half of the weights, and nothing runs on one
-/// thread first: the crate packs a weight whose output width is not a multiple of 8 (the QnA
-/// projection's 260 columns, the output convolution's 174) on the calling thread before it
-/// starts the others, and it waits for them after each slice of K. Measured on the paper's
-/// sampling step (`profile_sample`, 16 alternating runs): 0.95× the time at B = 1 (every pair
-/// faster), 0.97× at B = 2.
+/// split by columns into one block per thread rather than by rows (long-K ones along K, see
+/// [`LONG_K`]). Each thread then packs only its half of the weights. Measured on the paper's
+/// sampling step (`profile_sample`, 16 alternating runs) against the `gemm` crate's own
+/// threads, which packed a weight whose output width is not a multiple of 8 on the calling
+/// thread first and waited for the others after each slice of K: 0.95× the time at B = 1
+/// (every pair faster), 0.97× at B = 2.
 const BLOCK_SPLIT_ROWS: usize = 256;
 
-/// The output buffer, shared by the tasks of a split product (each writes its own columns).
+/// The output buffer, shared by the tasks of a split product (each writes its own rows or
+/// columns; the parts of a K split write buffers of their own).
 struct SharedOutput(*mut f32);
 
 // SAFETY: the tasks that share it write disjoint elements, and `matmul` waits for all of them
@@ -213,8 +215,9 @@ pub(crate) fn matmul(lhs: FlexTensor, rhs: FlexTensor) -> FlexTensor {
     {
         // Large products one after the other, each split between the threads, which then
         // share the product's right-hand matrix in the caches. The six Winograd products of a
-        // paper training step ([2048 × 256] · [256 × 256]): 157 against 145 GFLOP/s for one
-        // product per task in isolation, and the step 0.98–0.99× (12 alternating pairs). A
+        // paper training step ([2048 × 256] · [256 × 256], planes still strided views of a
+        // [T, 6, C] buffer then): 157 against 145 GFLOP/s for one product per task in
+        // isolation, and the step 0.98–0.99× (12 alternating pairs). A
         // batch of products of at most 256 rows (the Winograd weight gradients) stays one
         // product per task: split by columns, the step took 1.02×.
         let blocks: Vec<[usize; 4]> = if m <= VECTOR_ROWS {
@@ -241,9 +244,10 @@ pub(crate) fn matmul(lhs: FlexTensor, rhs: FlexTensor) -> FlexTensor {
     tensor(out, &shape)
 }
 
-/// One `[m, k] × [k, n]` product (matrix 0 of each operand) split along K into one part per
-/// thread (each at least [`MIN_PART_K`] deep): part 0 written into `out`'s capacity, the others
-/// into buffers of their own, then added to it. Returns `out`, now holding the m × n product.
+/// One `[m, k] × [k, n]` product (matrix 0 of each operand) split along K into at most one part
+/// per thread (all but the last [`MIN_PART_K`] deep or more): part 0 written into `out`'s
+/// capacity, the others into buffers of their own, then added to it. Returns `out`, now holding
+/// the m × n product.
 fn k_split(
     a: &Operand<'_>,
     b: &Operand<'_>,
@@ -251,8 +255,9 @@ fn k_split(
     threads: usize,
     mut out: Vec<f32>,
 ) -> Vec<f32> {
-    let parts = threads.min(k / MIN_PART_K).max(1);
-    let depth = k.div_ceil(parts);
+    let depth = k.div_ceil(threads.min(k / MIN_PART_K).max(1));
+    // Recounted from the depth, so that every part starts inside K (k0 < k, kn ≥ 1).
+    let parts = k.div_ceil(depth);
     let mut rest: Vec<Vec<f32>> = (1..parts).map(|_| Vec::with_capacity(m * n)).collect();
     let targets: Vec<SharedOutput> = std::iter::once(&mut out)
         .chain(rest.iter_mut())
@@ -355,6 +360,7 @@ mod tests {
         assert_eq!(got.layout().shape(), want.layout().shape());
         let want = crate::kernels::flex_buf::contiguous(want.clone());
         let (g, w) = (values(got), values(&want));
+        assert!(g.iter().all(|v| v.is_finite()), "a non-finite output");
         let worst = g
             .iter()
             .zip(w)
@@ -397,16 +403,6 @@ mod tests {
         );
         let u = tensor(values(&dense(6 * c, n, 7.0)).to_vec(), &[6, c, n]);
         close(&matmul(planes.clone(), u.clone()), &flex_matmul(planes, u));
-        // The same with products large enough to run one after the other, in row blocks.
-        let (t, c, n) = (1100, 80, 96);
-        let planes = view(
-            &dense(t, 6 * c, 6.5),
-            &[6, t, c],
-            &[c as isize, (6 * c) as isize, 1],
-            0,
-        );
-        let u = tensor(values(&dense(6 * c, n, 7.5)).to_vec(), &[6, c, n]);
-        close(&matmul(planes.clone(), u.clone()), &flex_matmul(planes, u));
         // A rank-3 batch times one shared matrix, large enough for a multi-threaded product.
         let x = tensor(values(&dense(2 * 256, 256, 8.0)).to_vec(), &[2, 256, 256]);
         let w = dense(256, 200, 9.0);
@@ -421,33 +417,65 @@ mod tests {
             let wt = view(&dense(1000, 300, 13.0), &[300, 1000], &[1, 300], 0);
             close(&matmul(x.clone(), wt.clone()), &flex_matmul(x, wt));
         }
-        // 2500 rows: split into row blocks (three of 834, 834 and 832 rows), the left side
-        // also as a transposed view and as a view at an offset, the right side transposed.
-        let (rows, k, n) = (2500, 60, 50);
-        let x = dense(rows, k, 14.0);
-        let w = dense(k, n, 15.0);
-        close(&matmul(x.clone(), w.clone()), &flex_matmul(x, w.clone()));
-        let xt = view(&dense(k, rows, 16.0), &[rows, k], &[1, rows as isize], 0);
-        let wt = view(&dense(n, k, 17.0), &[k, n], &[1, k as isize], 0);
-        close(&matmul(xt.clone(), wt.clone()), &flex_matmul(xt, wt));
-        let shifted = view(&dense(rows + 1, k, 18.0), &[rows, k], &[k as isize, 1], k);
-        close(
-            &matmul(shifted.clone(), w.clone()),
-            &flex_matmul(shifted, w),
-        );
-        // A weight gradient's shape, [64 × 4099] · [4099 × 48]: split along K into two parts
-        // (2050 and 2049 deep), the left side also as a transposed view.
-        let (m, k, n) = (64, 4099, 48);
-        let x = dense(m, k, 19.0);
-        let g = dense(k, n, 20.0);
-        close(&matmul(x.clone(), g.clone()), &flex_matmul(x, g.clone()));
-        let xt = view(&dense(k, m, 21.0), &[m, k], &[1, m as isize], 0);
-        close(&matmul(xt.clone(), g.clone()), &flex_matmul(xt, g));
         // An empty batch against a shared matrix: an empty result, nothing read.
         let e = matmul(tensor(vec![], &[0, 3, 4]), dense(4, 5, 10.0));
         assert_eq!(e.layout().shape().to_vec(), vec![0, 3, 5]);
         // K = 0: zeros.
         let e = matmul(tensor(vec![], &[3, 0]), tensor(vec![], &[0, 4]));
         assert_eq!(values(&e), &[0.0; 12]);
+    }
+
+    /// The split plans (row blocks, batched row blocks, a K split) at 2 and 3 threads, which
+    /// decide how many blocks and parts there are (one thread runs no K split).
+    #[test]
+    fn split_products_match_flex_matmul_at_two_and_three_threads() {
+        for threads in [2, 3] {
+            let pool = rayon::ThreadPoolBuilder::new()
+                .num_threads(threads)
+                .build()
+                .expect("a thread pool");
+            pool.install(|| {
+                // 2500 rows: split into row blocks (three, of 834, 834 and 832 rows, at 2 or
+                // 3 threads), the left side also as a transposed view and as a view at an
+                // offset, the right side transposed.
+                let (rows, k, n) = (2500, 60, 50);
+                let x = dense(rows, k, 14.0);
+                let w = dense(k, n, 15.0);
+                close(&matmul(x.clone(), w.clone()), &flex_matmul(x, w.clone()));
+                let xt = view(&dense(k, rows, 16.0), &[rows, k], &[1, rows as isize], 0);
+                let wt = view(&dense(n, k, 17.0), &[k, n], &[1, k as isize], 0);
+                close(&matmul(xt.clone(), wt.clone()), &flex_matmul(xt, wt));
+                let shifted = view(&dense(rows + 1, k, 18.0), &[rows, k], &[k as isize, 1], k);
+                close(
+                    &matmul(shifted.clone(), w.clone()),
+                    &flex_matmul(shifted, w),
+                );
+                // A weight gradient's shape, [64 × 4099] · [4099 × 48]: split along K into
+                // one part a thread (2050 and 2049 deep at 2 threads, 1367, 1367 and 1365 at
+                // 3), the left side also as a transposed view.
+                let (m, k, n) = (64, 4099, 48);
+                let x = dense(m, k, 19.0);
+                let g = dense(k, n, 20.0);
+                close(&matmul(x.clone(), g.clone()), &flex_matmul(x, g.clone()));
+                let xt = view(&dense(k, m, 21.0), &[m, k], &[1, m as isize], 0);
+                close(&matmul(xt.clone(), g.clone()), &flex_matmul(xt, g));
+                // Batched products large enough to run one after the other, in row blocks:
+                // planes of a [T, 6, C] buffer, and six dense planes (Winograd's layout).
+                let (t, c, n) = (1100, 80, 96);
+                let planes = view(
+                    &dense(t, 6 * c, 6.5),
+                    &[6, t, c],
+                    &[c as isize, (6 * c) as isize, 1],
+                    0,
+                );
+                let u = tensor(values(&dense(6 * c, n, 7.5)).to_vec(), &[6, c, n]);
+                close(
+                    &matmul(planes.clone(), u.clone()),
+                    &flex_matmul(planes, u.clone()),
+                );
+                let planes = tensor(values(&dense(6 * t, c, 8.5)).to_vec(), &[6, t, c]);
+                close(&matmul(planes.clone(), u.clone()), &flex_matmul(planes, u));
+            });
+        }
     }
 }

@@ -378,6 +378,13 @@ mod fast {
         let count = (f * cg) as f64;
         let gy = contiguous(gy);
         let (gyv, xv) = (values(&gy), values(&saved.x));
+        // The zips below stop at the shorter input; every slot of `gx` is written only if both
+        // cover the whole batch.
+        assert!(
+            gyv.len() == b * f * c && xv.len() == b * f * c,
+            "group_norm_act backward: gradient of {} values for [{b}, {f}, {c}]",
+            gyv.len()
+        );
         let (sv, tv) = (values(&saved.scale), values(&saved.shift));
         let act = saved.spec.activation;
         let mut gx = Unwritten::new(b * f * c);

@@ -19,6 +19,11 @@ pub(crate) fn assert_close<const D: usize>(name: &str, a: Tensor<D>, b: Tensor<D
     assert_eq!(a.dims(), b.dims(), "{name}: shapes");
     let a = a.into_data().try_into_vec::<f32>().unwrap();
     let b = b.into_data().try_into_vec::<f32>().unwrap();
+    // `f32::max` below would drop a NaN (an unwritten slot reads as NaN in the tests).
+    assert!(
+        a.iter().chain(&b).all(|v| v.is_finite()),
+        "{name}: a non-finite value"
+    );
     let err = a
         .iter()
         .zip(&b)

@@ -6,8 +6,9 @@
 //! about 4 % of a step's CPU samples: one more full write of memory that is then written again.
 //! The slots are `MaybeUninit`, so nothing can read them before they are written; the one unsafe
 //! step is [`Unwritten::assume_written`], whose callers state why every slot was written.
-//! In debug builds the slots start as NaN, so a slot that a kernel missed shows up in any test
-//! that checks its output, instead of as arbitrary memory.
+//! In this crate's tests (and debug builds) the slots start as NaN, so a slot that a kernel
+//! missed fails any test that checks its output (the comparisons reject non-finite values),
+//! instead of reading arbitrary memory.
 
 #![allow(unsafe_code)]
 
@@ -23,7 +24,7 @@ impl Unwritten {
     /// Room for `len` floats.
     pub(crate) fn new(len: usize) -> Self {
         let mut buf = Vec::with_capacity(len);
-        if cfg!(debug_assertions) {
+        if cfg!(any(test, debug_assertions)) {
             for slot in &mut buf.spare_capacity_mut()[..len] {
                 slot.write(f32::NAN);
             }

@@ -197,8 +197,8 @@ fn input_tile(x: [&[f32]; N], out: [&mut [MaybeUninit<f32>]; N]) {
 /// parallel, from `src [B, F, C]`: `fill` gets a reader of the tile's sequence (`row(Some(t))`
 /// is frame t, zeros past the clip or for `None`), the tile's first output frame `t0` and the
 /// tile's row of each plane to write. Planes rather than a `[T, 6, C]` buffer: the GEMMs then
-/// read contiguous matrices (the six products of a paper training step at 143–147 against
-/// 133–135 GFLOP/s in isolation).
+/// read contiguous matrices (the six products of a paper training step, one per task, at
+/// 143–147 against 133–135 GFLOP/s in isolation; the step 0.97×).
 #[allow(unsafe_code)] // The buffer's slots are all written: see the SAFETY note.
 fn per_tile<F>(src: &[f32], tiling: Tiling, c: usize, fill: F) -> FlexTensor
 where
@@ -206,6 +206,9 @@ where
         + Sync,
 {
     let (f, tiles) = (tiling.f, tiling.tiles());
+    if tiles * c == 0 {
+        return tensor(Vec::new(), &[N, tiles, c]);
+    }
     let zero = vec![0.0f32; c];
     let mut buf = Unwritten::new(N * tiles * c);
     // One task per run of TILES_PER_TASK tiles, holding its rows of all six planes.
