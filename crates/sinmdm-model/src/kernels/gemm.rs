@@ -180,6 +180,16 @@ pub(crate) fn matmul(lhs: FlexTensor, rhs: FlexTensor) -> FlexTensor {
         a.fits(na) && b.fits(nb),
         "matmul: a view reaches past its storage"
     );
+    let macs = m * n * k;
+    let threads = rayon::current_num_threads();
+    if batch == 1
+        && (VECTOR_ROWS + 1..=BLOCK_SPLIT_ROWS).contains(&m)
+        && macs >= PARALLEL_MACS
+        && k >= LONG_K * m.max(n)
+        && threads > 1
+    {
+        return tensor(k_split(&a, &b, [m, k, n], threads), &shape);
+    }
     let mut out: Vec<f32> = Vec::with_capacity(batch * m * n);
     let dst = SharedOutput(out.spare_capacity_mut().as_mut_ptr().cast::<f32>());
     // Block (r0, rows, c0, cols) of product i, on the calling thread.
@@ -199,17 +209,6 @@ pub(crate) fn matmul(lhs: FlexTensor, rhs: FlexTensor) -> FlexTensor {
         }
     };
     let whole = [0, m, 0, n];
-    let macs = m * n * k;
-    let threads = rayon::current_num_threads();
-    if batch == 1
-        && (VECTOR_ROWS + 1..=BLOCK_SPLIT_ROWS).contains(&m)
-        && macs >= PARALLEL_MACS
-        && k >= LONG_K * m.max(n)
-        && threads > 1
-    {
-        out = k_split(&a, &b, [m, k, n], threads, out);
-        return tensor(out, &shape);
-    }
     if (macs >= PARALLEL_MACS && (batch == 1 || m > BLOCK_SPLIT_ROWS))
         || (batch == 1 && m <= VECTOR_ROWS && macs >= SPLIT_MACS)
     {
@@ -217,9 +216,9 @@ pub(crate) fn matmul(lhs: FlexTensor, rhs: FlexTensor) -> FlexTensor {
         // share the product's right-hand matrix in the caches. The six Winograd products of a
         // paper training step ([2048 × 256] · [256 × 256], planes still strided views of a
         // [T, 6, C] buffer then): 157 against 145 GFLOP/s for one product per task in
-        // isolation, and the step 0.98–0.99× (12 alternating pairs). A
-        // batch of products of at most 256 rows (the Winograd weight gradients) stays one
-        // product per task: split by columns, the step took 1.02×.
+        // isolation, and the step 0.98–0.99× (12 alternating pairs). A batch of products of
+        // at most 256 rows (the Winograd weight gradients) stays one product per task: split
+        // by columns, the step took 1.02×.
         let blocks: Vec<[usize; 4]> = if m <= VECTOR_ROWS {
             column_blocks(m, n, SPLIT_COLUMNS)
         } else if m <= BLOCK_SPLIT_ROWS {
@@ -245,22 +244,15 @@ pub(crate) fn matmul(lhs: FlexTensor, rhs: FlexTensor) -> FlexTensor {
 }
 
 /// One `[m, k] × [k, n]` product (matrix 0 of each operand) split along K into at most one part
-/// per thread (all but the last [`MIN_PART_K`] deep or more): part 0 written into `out`'s
-/// capacity, the others into buffers of their own, then added to it. Returns `out`, now holding
-/// the m × n product.
-fn k_split(
-    a: &Operand<'_>,
-    b: &Operand<'_>,
-    [m, k, n]: [usize; 3],
-    threads: usize,
-    mut out: Vec<f32>,
-) -> Vec<f32> {
+/// per thread (all but the last [`MIN_PART_K`] deep or more), each into a buffer of its own;
+/// the others are then added to the first, which is returned: the m × n product.
+fn k_split(a: &Operand<'_>, b: &Operand<'_>, [m, k, n]: [usize; 3], threads: usize) -> Vec<f32> {
     let depth = k.div_ceil(threads.min(k / MIN_PART_K).max(1));
     // Recounted from the depth, so that every part starts inside K (k0 < k, kn ≥ 1).
     let parts = k.div_ceil(depth);
-    let mut rest: Vec<Vec<f32>> = (1..parts).map(|_| Vec::with_capacity(m * n)).collect();
-    let targets: Vec<SharedOutput> = std::iter::once(&mut out)
-        .chain(rest.iter_mut())
+    let mut buffers: Vec<Vec<f32>> = (0..parts).map(|_| Vec::with_capacity(m * n)).collect();
+    let targets: Vec<SharedOutput> = buffers
+        .iter_mut()
         .map(|v| SharedOutput(v.spare_capacity_mut().as_mut_ptr().cast::<f32>()))
         .collect();
     (0..parts).into_par_iter().for_each(|p| {
@@ -279,13 +271,12 @@ fn k_split(
             );
         }
     });
-    // SAFETY: every part wrote all m × n elements of its buffer.
-    unsafe {
-        out.set_len(m * n);
-        for r in &mut rest {
-            r.set_len(m * n);
-        }
+    for v in &mut buffers {
+        // SAFETY: every part wrote all m × n elements of its buffer.
+        unsafe { v.set_len(m * n) };
     }
+    let mut out = buffers.remove(0);
+    let rest = buffers;
     out.par_chunks_mut(n).enumerate().for_each(|(row, dst)| {
         for r in &rest {
             for (d, v) in dst.iter_mut().zip(&r[row * n..(row + 1) * n]) {

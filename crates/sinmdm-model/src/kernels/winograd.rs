@@ -30,7 +30,7 @@ use multiversion::multiversion;
 use rayon::prelude::*;
 use std::mem::MaybeUninit;
 
-use crate::kernels::flex_buf::{contiguous, tensor, values, view, zeros};
+use crate::kernels::flex_buf::{tensor, values, view, zeros};
 use crate::kernels::gemm::matmul;
 use crate::kernels::unwritten::Unwritten;
 
@@ -246,11 +246,6 @@ where
     tensor(unsafe { buf.assume_written() }, &[N, tiles, c])
 }
 
-/// The six GEMMs `M_l = V_l U_l`: `[6, T, Cout]`.
-fn products(v: &FlexTensor, u: FlexTensor) -> FlexTensor {
-    contiguous(matmul(v.clone(), u))
-}
-
 /// `y [B, F, Cout]` (plus `bias` if given) from the products `M [6, T, Cout]`: `Aᵀ M` per tile.
 #[allow(unsafe_code)] // The buffer's slots are all written: see the SAFETY note.
 fn output_transform(m: &[f32], tiling: Tiling, cout: usize, bias: Option<&[f32]>) -> Vec<f32> {
@@ -370,7 +365,8 @@ pub(crate) fn convolve(
     [cin, cout]: [usize; 2],
 ) -> Convolved {
     let v = input_transform(x, tiling, cin);
-    let m = products(&v, u);
+    // The six GEMMs `M_l = V_l U_l`, `[6, T, Cout]` (`matmul` returns it contiguous).
+    let m = matmul(v.clone(), u);
     let y = output_transform(values(&m), tiling, cout, bias);
     Convolved { y, v }
 }
@@ -391,7 +387,7 @@ pub(crate) fn weight_gradient(
         &[(tiles * cout) as isize, 1, cout as isize],
         0,
     );
-    let du_t = contiguous(matmul(gm_t, v.clone()));
+    let du_t = matmul(gm_t, v.clone());
     let du_t = values(&du_t);
     let mut gw = vec![0.0f32; cout * cin * 3];
     gw.par_chunks_mut(cin * 3).enumerate().for_each(|(o, row)| {
@@ -452,7 +448,7 @@ mod tests {
         assert_eq!(tiling.tiles(), 1);
         let v = input_transform(&frames, tiling, 1);
         let u = weight_transform(&tensor(taps.to_vec(), &[1, 1, 3]));
-        let m = products(&v, u);
+        let m = matmul(v.clone(), u);
         let y = output_transform(values(&m), tiling, 1, Some(&[0.125]));
         let padded = [0.0, frames[0], frames[1], frames[2], frames[3], 0.0];
         for (i, got) in y.iter().enumerate() {
