@@ -174,7 +174,7 @@ mod fast {
                 let [x, w, b] = inputs.map(bridge::into_flex);
                 Some(bridge::from_flex(match algorithm {
                     Algorithm::Im2col => infer_im2col(x, w, b, d),
-                    Algorithm::Winograd => forward(x, w, b, d, algorithm).y,
+                    Algorithm::Winograd => forward(x, w, b, d, algorithm, false).y,
                 }))
             }
             Placement::FlexAutodiff => {
@@ -218,7 +218,7 @@ mod fast {
     #[derive(Clone, Debug)]
     struct WinogradSaved {
         dims: Dims,
-        /// The input's transform `[6, T, Cin]` (for ∂w).
+        /// The input's transform `[6, T, Cin]` (for ∂w; empty where no backward follows).
         v: FlexTensor,
         /// The weight `[Cout, Cin, 3]` (for ∂x).
         w: FlexTensor,
@@ -229,12 +229,14 @@ mod fast {
         saved: Saved,
     }
 
+    /// `keep`: whether a backward pass will follow (Winograd then keeps its input transform).
     fn forward(
         x: FlexTensor,
         w: FlexTensor,
         bias: FlexTensor,
         d: usize,
         algorithm: Algorithm,
+        keep: bool,
     ) -> Forward {
         let x = contiguous(x);
         let bias = contiguous(bias);
@@ -245,22 +247,29 @@ mod fast {
             Algorithm::Im2col => forward_im2col(x, contiguous(w), bias, dims),
             // Its weight transforms read `w` through its strides (the sampler's k-major layout
             // stays as it is).
-            Algorithm::Winograd => forward_winograd(x, w, bias, dims),
+            Algorithm::Winograd => forward_winograd(x, w, bias, dims, keep),
         }
     }
 
     /// `x` and `bias` are contiguous, `w` any layout (see [`forward`]).
-    fn forward_winograd(x: FlexTensor, w: FlexTensor, bias: FlexTensor, dims: Dims) -> Forward {
+    fn forward_winograd(
+        x: FlexTensor,
+        w: FlexTensor,
+        bias: FlexTensor,
+        dims: Dims,
+        keep: bool,
+    ) -> Forward {
         let Dims {
             b, f, cin, cout, ..
         } = dims;
-        let u = winograd::weight_transform(&w);
         let out = winograd::convolve(
             values(&x),
-            u,
+            &w,
+            false,
             Some(values(&bias)),
             dims.tiling(),
             [cin, cout],
+            keep,
         );
         Forward {
             y: tensor(out.y, &[b, f, cout]),
@@ -430,8 +439,9 @@ mod fast {
         let tiling = saved.dims.tiling();
         // ∂x[s] = Σ_k W_{2−k}ᵀ · ∂y[s + (k − 1)·d]: the same convolution of ∂y, transposed weight.
         let x = want[0].then(|| {
-            let u = winograd::weight_transform_transposed(&saved.w);
-            let dx = winograd::convolve(values(gy), u, None, tiling, [cout, cin]).y;
+            let dx =
+                winograd::convolve(values(gy), &saved.w, true, None, tiling, [cout, cin], false);
+            let dx = dx.y;
             tensor(dx, &[b, f, cin])
         });
         let w = want[1].then(|| {
@@ -525,10 +535,10 @@ mod fast {
             .stateful()
         {
             OpsKind::Tracked(prep) => {
-                let out = forward(x, w, b, d, algorithm);
+                let out = forward(x, w, b, d, algorithm, true);
                 prep.finish(out.saved, out.y)
             }
-            OpsKind::UnTracked(prep) => prep.finish(forward(x, w, b, d, algorithm).y),
+            OpsKind::UnTracked(prep) => prep.finish(forward(x, w, b, d, algorithm, false).y),
         }
     }
 }
@@ -619,6 +629,10 @@ mod tests {
             [2, 128, 256, 256, 4],
             // 76 tiles: two transform tasks of 64 tiles, the second short.
             [2, 150, 8, 8, 1],
+            // From 512 tiles the fused path (`winograd::convolve_fused`): 528 tiles (a one-frame
+            // last block per sequence), and 600 at d = 5 (part-empty last blocks).
+            [16, 130, 9, 20, 1],
+            [24, 96, 7, 18, 5],
         ] {
             check(Algorithm::Winograd, shape, 1e-5);
         }

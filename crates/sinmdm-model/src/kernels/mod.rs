@@ -14,6 +14,8 @@ mod fast_math;
 mod flex_buf;
 #[cfg(feature = "flex")]
 mod gemm;
+#[cfg(feature = "flex")]
+mod panel_gemm;
 #[cfg(all(test, feature = "flex"))]
 mod test_util;
 #[cfg(feature = "flex")]

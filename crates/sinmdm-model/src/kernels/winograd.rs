@@ -19,6 +19,15 @@
 //! tiles of a block write a contiguous run of output rows and blocks run in parallel. Frames past
 //! the clip's end read and write nothing; a block's missing tiles are not made.
 //!
+//! From [`FUSED_FROM_TILES`] tiles, on a CPU with AVX2 and FMA, a convolution (a forward or
+//! a ∂x) runs fused: a task per run of about [`FUSED_TILES`] tiles transforms its tiles, packs
+//! each plane for [`panel_gemm`]'s micro-kernel, multiplies it by the weight plane (packed once
+//! per convolution) and applies the output transform, while the run's data is in the core's L2
+//! cache; the whole-batch products `M` are never made. At the paper's training shape a
+//! convolution's forward and backward take 0.88× the time of the three whole-batch passes
+//! (input transform, `gemm`-crate products, output transform), which remain the path below the
+//! threshold and elsewhere.
+//!
 //! The backward pass reuses the forward algebra: `∂x` is the same convolution of `∂y` with the
 //! flipped, transposed weight (`W'_k = W_{2−k}ᵀ`); `∂W_k = Σ_l G[l, k] · Σ_tiles V_lᵀ ∂M_l` with
 //! `∂M_l = Σ_i Aᵀ[i, l] ∂y_i`, the six GEMMs again over the saved `V`. Interpolation points 0, ±1,
@@ -32,7 +41,8 @@ use std::mem::MaybeUninit;
 
 use crate::kernels::flex_buf::{tensor, values, view, zeros};
 use crate::kernels::gemm::matmul;
-use crate::kernels::unwritten::Unwritten;
+use crate::kernels::panel_gemm;
+use crate::kernels::unwritten::{Unwritten, assume_written_mut};
 
 /// Outputs per tile (the 4 of F(4, 3)).
 const M: usize = 4;
@@ -349,25 +359,349 @@ fn gradient_tile(g: [&[f32]; M], out: [&mut [MaybeUninit<f32>]; N]) {
     }
 }
 
-/// A forward convolution: the output `[B, F, Cout]` and the input transform `V` (kept for ∂w).
+/// A convolution's output `[B, F, Cout]` and, if asked for, its input transform `V [6, T, Cin]`
+/// (kept for ∂w).
 pub(crate) struct Convolved {
     pub(crate) y: Vec<f32>,
     pub(crate) v: FlexTensor,
 }
 
-/// `y = conv(x) + bias` for `x [B, F, Cin]` with the transformed weight `u [6, Cin, Cout]`
-/// (from [`weight_transform`], or [`weight_transform_transposed`] for a ∂x).
+/// `y = conv(x) + bias` for `x [B, F, Cin]` and the weight `w [Cout, Cin, 3]` (any
+/// non-negative strides), or with `transposed` the ∂x of such a convolution (`Cout → Cin`, taps
+/// `W_{2−k}ᵀ`; `x` is then `∂y`, and `channels` are the pass's own `[Cout, Cin]`). `keep_v`: also
+/// return the input transform `V` (a training forward's, for ∂w); otherwise `v` is empty.
+///
+/// Where the CPU has AVX2 and FMA, the convolution runs fused, a few blocks at a time
+/// ([`convolve_fused`]); elsewhere as three passes over the whole batch ([`convolve_unfused`]).
 pub(crate) fn convolve(
+    x: &[f32],
+    w: &FlexTensor,
+    transposed: bool,
+    bias: Option<&[f32]>,
+    tiling: Tiling,
+    channels: [usize; 2],
+    keep_v: bool,
+) -> Convolved {
+    if panel_gemm::available() && tiling.tiles() >= FUSED_FROM_TILES {
+        let planes = packed_weight(w, transposed);
+        return convolve_fused(x, &planes, bias, tiling, channels, keep_v, FUSED_TILES);
+    }
+    let u = if transposed {
+        weight_transform_transposed(w)
+    } else {
+        weight_transform(w)
+    };
+    convolve_unfused(x, u, bias, tiling, channels, keep_v)
+}
+
+/// The three passes over the whole batch: input transform, the six GEMMs, output transform.
+fn convolve_unfused(
     x: &[f32],
     u: FlexTensor,
     bias: Option<&[f32]>,
     tiling: Tiling,
     [cin, cout]: [usize; 2],
+    keep_v: bool,
 ) -> Convolved {
     let v = input_transform(x, tiling, cin);
     // The six GEMMs `M_l = V_l U_l`, `[6, T, Cout]` (`matmul` returns it contiguous).
     let m = matmul(v.clone(), u);
     let y = output_transform(values(&m), tiling, cout, bias);
+    Convolved {
+        y,
+        v: if keep_v {
+            v
+        } else {
+            tensor(Vec::new(), &[N, 0, cin])
+        },
+    }
+}
+
+/// From this many tiles a convolution runs fused. Below, the fixed costs of the fused path (the
+/// packed weight planes, the runs' uneven split between the threads) outweigh what it saves: at
+/// 256 tiles of width 256 (8 × 128 frames) a convolution's forward and ∂x took 1.12× the
+/// unfused time, at 264 of width 128 (the fast preset's 11 × 96 frames, d = 2) 1.05×; at 512
+/// (16 × 128 frames, width 256) 0.96×, at 768 (32 × 96, width 128) 0.95×, at the paper's 2048
+/// 0.88× (`conv_k3` forward and backward in a loop, medians of 30–300).
+const FUSED_FROM_TILES: usize = 512;
+
+/// Tiles per task of the fused convolution (at least; a task takes whole blocks). Its scratch
+/// (the tiles' six transformed rows and six product rows, and one plane packed) stays within a
+/// core's 512 KiB L2 at C = 256: about 400 KiB at 30 tiles.
+const FUSED_TILES: usize = 30;
+
+/// The six transformed weight planes of `w [Cout, Cin, 3]` packed for [`panel_gemm`]: the
+/// forward's `B_l [Cin, Cout]` (the planes of [`weight_transform`]) or, `transposed`, the ∂x's
+/// `B'_l [Cout, Cin]` ([`weight_transform_transposed`]), copied panel by panel (one task per
+/// panel of 16 columns, writing it in all six planes) from [`transform_rows`]'s `[Cout, 6, Cin]`.
+fn packed_weight(w: &FlexTensor, transposed: bool) -> Vec<panel_gemm::PackedB> {
+    use panel_gemm::NR;
+    let [cout, cin] = weight_dims(w);
+    let rows = transform_rows(w, transposed);
+    let rows = values(&rows);
+    let (k, n) = if transposed { (cout, cin) } else { (cin, cout) };
+    let panels = n.div_ceil(NR);
+    let mut planes: Vec<Vec<f32>> = (0..N).map(|_| vec![0.0; panels * k * NR]).collect();
+    let mut per_plane: Vec<_> = planes
+        .iter_mut()
+        .map(|p| p.chunks_mut((k * NR).max(1)))
+        .collect();
+    let tasks: Vec<[&mut [f32]; N]> = (0..panels)
+        .filter_map(|_| {
+            let outs: Vec<_> = per_plane.iter_mut().filter_map(Iterator::next).collect();
+            <[_; N]>::try_from(outs).ok()
+        })
+        .collect();
+    // Row l of output channel o: `[Cin]` values.
+    let row = |o: usize, l: usize| &rows[(o * N + l) * cin..(o * N + l + 1) * cin];
+    tasks.into_par_iter().enumerate().for_each(|(p, mut outs)| {
+        let c0 = p * NR;
+        let width = NR.min(n - c0);
+        for (l, out) in outs.iter_mut().enumerate() {
+            if transposed {
+                // Panel row o holds columns c0.. of plane row (o, l): a contiguous copy.
+                for (o, dst) in out.chunks_exact_mut(NR).enumerate() {
+                    dst[..width].copy_from_slice(&row(o, l)[c0..c0 + width]);
+                }
+            } else {
+                // Column j is output channel c0 + j: plane row (c0 + j, l) read down the panel.
+                for j in 0..width {
+                    for (dst, &v) in out.chunks_exact_mut(NR).zip(row(c0 + j, l)) {
+                        dst[j] = v;
+                    }
+                }
+            }
+        }
+    });
+    planes
+        .into_iter()
+        .map(|d| panel_gemm::PackedB::from_panels(k, n, d))
+        .collect()
+}
+
+/// A task of the fused convolution: `blocks` whole blocks from block `q` of sequence `seq`,
+/// holding tiles `first..first + tiles` and `rows` consecutive output rows (frames).
+#[derive(Clone, Copy, Debug)]
+struct Run {
+    seq: usize,
+    q: usize,
+    blocks: usize,
+    first: usize,
+    tiles: usize,
+    rows: usize,
+}
+
+impl Run {
+    /// The run's blocks in order: `(seq, q, frames in the block, tiles in the block)`.
+    fn blocks(self, tiling: Tiling) -> impl Iterator<Item = (usize, usize, usize, usize)> {
+        let (f, block, d) = (tiling.f, tiling.block(), tiling.d);
+        let (mut seq, mut q) = (self.seq, self.q);
+        (0..self.blocks).map(move |_| {
+            let frames = block.min(f - q * block);
+            let here = (seq, q, frames, d.min(frames));
+            q += 1;
+            if q * block >= f {
+                (seq, q) = (seq + 1, 0);
+            }
+            here
+        })
+    }
+}
+
+/// The convolution's blocks, in order, cut into runs of at least `target` tiles (the last may
+/// hold fewer).
+fn runs(tiling: Tiling, target: usize) -> Vec<Run> {
+    let (f, block, d) = (tiling.f, tiling.block(), tiling.d);
+    let mut out = Vec::new();
+    let mut current: Option<Run> = None;
+    for seq in 0..tiling.b {
+        for q in 0..f.div_ceil(block) {
+            let frames = block.min(f - q * block);
+            let tiles = d.min(frames);
+            let run = current.get_or_insert(Run {
+                seq,
+                q,
+                blocks: 0,
+                first: tiling.index(seq, q, 0),
+                tiles: 0,
+                rows: 0,
+            });
+            run.blocks += 1;
+            run.tiles += tiles;
+            run.rows += frames;
+            if run.tiles >= target {
+                out.extend(current.take());
+            }
+        }
+    }
+    out.extend(current);
+    out
+}
+
+/// `v` at least `len` long (new values zero).
+fn grow(v: &mut Vec<f32>, len: usize) {
+    if v.len() < len {
+        v.resize(len, 0.0);
+    }
+}
+
+/// Cuts `slots` into consecutive pieces of the given lengths (which must sum to its length).
+fn cut<T>(mut slots: &mut [T], lengths: impl Iterator<Item = usize>) -> Vec<&mut [T]> {
+    let mut pieces = Vec::new();
+    for len in lengths {
+        let (piece, rest) = std::mem::take(&mut slots).split_at_mut(len);
+        pieces.push(piece);
+        slots = rest;
+    }
+    debug_assert!(slots.is_empty());
+    pieces
+}
+
+/// A thread's scratch for the fused convolution's runs, kept from run to run and call to call
+/// (it only grows), so that steady training allocates and zeroes nothing here.
+#[derive(Default)]
+struct Scratch {
+    /// Room for the run's transformed rows, `[6][tiles][Cin]` in its spare capacity (unless
+    /// they go to the kept `V`); its length stays 0.
+    plain: Vec<f32>,
+    /// One plane of them packed, `[panels][Cin][MR]`.
+    packed: Vec<f32>,
+    /// The products, `[6][panels · MR][ldc]`.
+    m: Vec<f32>,
+}
+
+/// [`convolve`] fused: per run of about `target` tiles (one task each), the input transform
+/// of its tiles, each plane packed and multiplied by the packed weight plane, and the output
+/// transform of the products, all while the run's data is in the core's cache. The weight
+/// planes are packed once, and the products never leave the task's scratch.
+#[allow(unsafe_code)] // The outputs' slots are all written: see the SAFETY notes.
+fn convolve_fused(
+    x: &[f32],
+    planes: &[panel_gemm::PackedB],
+    bias: Option<&[f32]>,
+    tiling: Tiling,
+    [cin, cout]: [usize; 2],
+    keep_v: bool,
+    target: usize,
+) -> Convolved {
+    use panel_gemm::MR;
+    let (f, d) = (tiling.f, tiling.d);
+    let tiles = tiling.tiles();
+    let zero = vec![0.0f32; cin.max(cout)];
+    let bias = bias.unwrap_or(&zero[..cout]);
+    let ldc = planes[0].padded_cols();
+    let runs = runs(tiling, target);
+    let cap = runs.iter().map(|r| r.tiles).max().unwrap_or(0);
+    let cap_rows = cap.div_ceil(MR) * MR;
+    let mut y = Unwritten::new(tiling.b * f * cout);
+    let ys = cut(y.slots(), runs.iter().map(|r| r.rows * cout));
+    let mut kept = Unwritten::new(if keep_v { N * tiles * cin } else { 0 });
+    // Each run's rows of the six kept planes (none when V is not kept).
+    let mut vs: Vec<Option<[&mut [MaybeUninit<f32>]; N]>> = if keep_v {
+        let mut per_plane: Vec<std::vec::IntoIter<&mut [MaybeUninit<f32>]>> = kept
+            .slots()
+            .chunks_mut(tiles * cin)
+            .map(|plane| cut(plane, runs.iter().map(|r| r.tiles * cin)).into_iter())
+            .collect();
+        runs.iter()
+            .map(|_| {
+                let rows: Vec<_> = per_plane.iter_mut().filter_map(Iterator::next).collect();
+                <[_; N]>::try_from(rows).ok()
+            })
+            .collect()
+    } else {
+        runs.iter().map(|_| None).collect()
+    };
+    thread_local! {
+        static SCRATCH: std::cell::RefCell<Scratch> = std::cell::RefCell::default();
+    }
+    runs.par_iter()
+        .zip(ys)
+        .zip(vs.par_iter_mut())
+        .for_each(|((run, ys), kept_rows)| {
+            SCRATCH.with_borrow_mut(|s| {
+                if !keep_v {
+                    s.plain.reserve(N * cap * cin);
+                }
+                grow(&mut s.packed, cap_rows * cin);
+                grow(&mut s.m, N * cap_rows * ldc);
+                let n = run.tiles;
+                // 1. The input transform of the run's tiles, into the kept planes or the scratch.
+                let mut local: [&mut [MaybeUninit<f32>]; N] = match kept_rows.take() {
+                    Some(rows) => rows,
+                    None => {
+                        let plain = &mut s.plain.spare_capacity_mut()[..N * n * cin];
+                        let mut it = plain.chunks_mut(n * cin);
+                        std::array::from_fn(|_| it.next().unwrap_or_default())
+                    }
+                };
+                for (seq, q, _, here) in run.blocks(tiling) {
+                    for r in 0..here {
+                        let local_tile = tiling.index(seq, q, r) - run.first;
+                        let t0 = q * tiling.block() + r;
+                        let row = |t: Option<usize>| -> &[f32] {
+                            match t.filter(|&t| t < f) {
+                                Some(t) => &x[(seq * f + t) * cin..(seq * f + t + 1) * cin],
+                                None => &zero[..cin],
+                            }
+                        };
+                        let rows: [&[f32]; N] =
+                            std::array::from_fn(|l| row((t0 + l * d).checked_sub(d)));
+                        input_tile(
+                            rows,
+                            local
+                                .each_mut()
+                                .map(|p| &mut p[local_tile * cin..(local_tile + 1) * cin]),
+                        );
+                    }
+                }
+                // SAFETY: the loop above wrote every tile of the run (each block's `here` tiles,
+                // local indices 0..n), all Cin values of each plane's row.
+                let v: [&mut [f32]; N] = local.map(|p| unsafe { assume_written_mut(p) });
+                // 2. Per plane: pack the run's rows, then the product into the scratch.
+                let panels = n.div_ceil(MR);
+                for (l, plane) in v.iter().enumerate() {
+                    let packed = &mut s.packed[..panels * cin * MR];
+                    for (p, out) in packed.chunks_exact_mut(cin * MR).enumerate() {
+                        let rows: Vec<&[f32]> = (p * MR..(p * MR + MR).min(n))
+                            .map(|t| &plane[t * cin..(t + 1) * cin])
+                            .collect();
+                        panel_gemm::pack_rows(&rows, cin, out);
+                    }
+                    let m = &mut s.m[l * cap_rows * ldc..(l + 1) * cap_rows * ldc];
+                    panel_gemm::multiply(packed, panels, &planes[l], m, ldc);
+                }
+                // 3. The output transform of the run's blocks.
+                let m = &s.m;
+                let mut rest = ys;
+                for (seq, q, frames, here) in run.blocks(tiling) {
+                    let (block, tail) = std::mem::take(&mut rest).split_at_mut(frames * cout);
+                    rest = tail;
+                    for r in 0..here {
+                        let local_tile = tiling.index(seq, q, r) - run.first;
+                        let plane = |l: usize| {
+                            let at = (l * cap_rows + local_tile) * ldc;
+                            &m[at..at + cout]
+                        };
+                        let planes: [&[f32]; N] = std::array::from_fn(plane);
+                        let mut rows = block.chunks_exact_mut(cout).skip(r).step_by(d);
+                        let outs: [Option<&mut [MaybeUninit<f32>]>; M] =
+                            std::array::from_fn(|_| rows.next());
+                        write_tile(&planes, outs, bias);
+                    }
+                }
+            })
+        });
+    // SAFETY: the runs cover every block of every sequence once; each run's output transform
+    // wrote every row of its blocks (tiles r = 0..d write rows r, r + d, … of a block), all
+    // Cout values; with `keep_v`, each run's input transform wrote all its tiles' rows of the
+    // six planes, and the runs cover all tiles.
+    let y = unsafe { y.assume_written() };
+    let v = if keep_v {
+        tensor(unsafe { kept.assume_written() }, &[N, tiles, cin])
+    } else {
+        tensor(Vec::new(), &[N, 0, cin])
+    };
     Convolved { y, v }
 }
 
@@ -454,6 +788,73 @@ mod tests {
         for (i, got) in y.iter().enumerate() {
             let want: f32 = 0.125 + (0..3).map(|k| taps[k] * padded[i + k]).sum::<f32>();
             assert!((got - want).abs() < 4e-6, "output {i}: {got} vs {want}");
+        }
+    }
+
+    /// The fused convolution against the three whole-batch passes: many runs (a few tiles
+    /// each), dilations whose blocks end part empty and short last blocks, channel counts that
+    /// fill neither a panel's 6 rows nor its 16 columns, forward and transposed weights, with
+    /// and without the kept `V` (which must be the same buffer, value for value).
+    #[test]
+    fn fused_matches_the_three_passes() {
+        if !panel_gemm::available() {
+            eprintln!("skipped: this CPU has no AVX2/FMA, so the fused path never runs");
+            return;
+        }
+        let value = |i: usize, scale: f32| ((i * 7919 % 101) as f32 / 50.0 - 1.0) * scale;
+        for (b, f, d, cin, cout, target) in [
+            (3, 37, 1, 13, 21, 7),
+            (2, 96, 5, 8, 17, 4),
+            (4, 20, 10, 5, 3, 1),
+            (1, 9, 2, 16, 32, 1000),
+        ] {
+            let tiling = Tiling { b, f, d };
+            let x: Vec<f32> = (0..b * f * cin).map(|i| value(i, 1.0)).collect();
+            let gy: Vec<f32> = (0..b * f * cout).map(|i| value(i + 3, 0.5)).collect();
+            let w = tensor(
+                (0..cout * cin * 3).map(|i| value(i + 11, 0.3)).collect(),
+                &[cout, cin, 3],
+            );
+            let bias: Vec<f32> = (0..cout).map(|i| value(i, 0.1)).collect();
+            let case = format!("B={b} F={f} d={d} Cin={cin} Cout={cout} target={target}");
+            let close = |got: &[f32], want: &[f32], what: &str| {
+                assert_eq!(got.len(), want.len(), "{case} {what}: length");
+                let scale = want.iter().fold(0f32, |m, v| m.max(v.abs()));
+                for (j, (g, w)) in got.iter().zip(want).enumerate() {
+                    assert!(
+                        (g - w).abs() <= 1e-5 * scale,
+                        "{case} {what}[{j}]: {g} vs {w}"
+                    );
+                }
+            };
+            let planes = packed_weight(&w, false);
+            let fused = convolve_fused(&x, &planes, Some(&bias), tiling, [cin, cout], true, target);
+            let plain = convolve_unfused(
+                &x,
+                weight_transform(&w),
+                Some(&bias),
+                tiling,
+                [cin, cout],
+                true,
+            );
+            close(&fused.y, &plain.y, "y");
+            assert_eq!(values(&fused.v), values(&plain.v), "{case}: the kept V");
+            let planes = packed_weight(&w, true);
+            let fused = convolve_fused(&gy, &planes, None, tiling, [cout, cin], false, target);
+            let plain = convolve_unfused(
+                &gy,
+                weight_transform_transposed(&w),
+                None,
+                tiling,
+                [cout, cin],
+                false,
+            );
+            close(&fused.y, &plain.y, "dx");
+            assert_eq!(
+                fused.v.layout().num_elements(),
+                0,
+                "{case}: no V kept for a dx"
+            );
         }
     }
 }
