@@ -49,21 +49,29 @@ struct State {
     v: Vec<f32>,
 }
 
-/// Every float parameter's values (and gradient, taken out of `grads`), in visit order.
+/// Every float parameter (and its gradient, taken out of `grads`), in visit order, as jobs that
+/// copy it to the host: run in parallel afterwards (one after the other in the visit, those
+/// copies were a serial 15 % of the paper step's single-threaded stretches).
 struct Collect<'a> {
     grads: &'a mut GradientsParams,
-    values: Vec<Vec<f32>>,
-    gradients: Vec<Option<Vec<f32>>>,
+    values: Vec<HostCopy>,
+    gradients: Vec<Option<HostCopy>>,
+}
+
+/// A parameter's (or gradient's) copy to the host, to be run on any thread.
+type HostCopy = Box<dyn FnOnce() -> Vec<f32> + Send>;
+
+/// The job copying `t` to the host. A float parameter always converts to f32; an empty vector
+/// (never seen) would make the update skip it rather than mix parameters up.
+fn host_copy<const D: usize>(t: Tensor<D>) -> HostCopy {
+    Box::new(move || t.into_data().try_into_vec_as::<f32>().unwrap_or_default())
 }
 
 impl ModuleVisitor for Collect<'_> {
     fn visit_float<const D: usize>(&mut self, param: &Param<Tensor<D>>) {
-        // A float parameter always converts to f32; an empty vector (never seen) would make the
-        // update skip it rather than mix parameters up.
-        let host = |t: Tensor<D>| t.into_data().try_into_vec_as::<f32>().unwrap_or_default();
-        self.values.push(host(param.val()));
+        self.values.push(host_copy(param.val()));
         self.gradients
-            .push(self.grads.remove::<D>(param.id).map(host));
+            .push(self.grads.remove::<D>(param.id).map(host_copy));
     }
 }
 
@@ -117,7 +125,12 @@ impl AdamW {
             gradients: Vec::new(),
         };
         model.visit(&mut c);
-        let (mut values, gradients) = (c.values, c.gradients);
+        let (mut values, gradients): (Vec<Vec<f32>>, Vec<Option<Vec<f32>>>) = c
+            .values
+            .into_par_iter()
+            .zip(c.gradients)
+            .map(|(v, g)| (v(), g.map(|g| g())))
+            .unzip();
         self.states.resize_with(values.len(), State::default);
         let hyper = (self.beta_1, self.beta_2, self.epsilon, self.weight_decay);
         // Which tensors were updated (had a gradient of their own size): only those are written.
@@ -133,7 +146,7 @@ impl AdamW {
                 _ => false,
             })
             .collect();
-        let updated: Vec<(Vec<f32>, bool)> = values.iter().cloned().zip(done).collect();
+        let updated: Vec<(Vec<f32>, bool)> = values.par_iter().cloned().zip(done).collect();
         let model = model.map(&mut Assign {
             updated: updated.into_iter(),
         });
