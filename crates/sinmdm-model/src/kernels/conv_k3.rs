@@ -647,6 +647,8 @@ mod tests {
             (Device::flex(), [2, 9, 6, 5, 1]),
             (Device::flex(), [1, 16, 8, 5, 3]),
             (Device::flex().autodiff(), [2, 9, 6, 5, 1]),
+            // 528 tiles: Winograd's fused path reads the k-major weight through its strides.
+            (Device::flex(), [16, 130, 9, 20, 1]),
         ] {
             let [b, f, cin, cout, d] = shape;
             let x = random([b, f, cin], &dev);

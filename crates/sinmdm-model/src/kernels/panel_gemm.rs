@@ -45,6 +45,7 @@ pub(crate) fn available() -> bool {
 #[derive(Clone, Debug)]
 pub(crate) struct PackedB {
     k: usize,
+    n: usize,
     panels: usize,
     data: Vec<f32>,
 }
@@ -53,8 +54,14 @@ impl PackedB {
     /// A right operand `[k, n]` already in panels (`data.len() == ⌈n / NR⌉ · k · NR`).
     pub(crate) fn from_panels(k: usize, n: usize, data: Vec<f32>) -> Self {
         let panels = n.div_ceil(NR);
-        assert_eq!(data.len(), panels * k * NR, "PackedB::from_panels: length");
-        PackedB { k, panels, data }
+        let len = panels.checked_mul(k).and_then(|v| v.checked_mul(NR));
+        assert_eq!(Some(data.len()), len, "PackedB::from_panels: length");
+        PackedB { k, n, panels, data }
+    }
+
+    /// `[k, n]`, the operand's shape without the padding.
+    pub(crate) fn shape(&self) -> [usize; 2] {
+        [self.k, self.n]
     }
 
     /// Columns including the padding (`NR ·` panels): the least row stride of an output.
@@ -92,13 +99,22 @@ pub(crate) fn pack_rows(rows: &[&[f32]], k: usize, out: &mut [f32]) {
 pub(crate) fn multiply(a: &[f32], a_panels: usize, b: &PackedB, c: &mut [f32], ldc: usize) {
     let k = b.k;
     assert!(available(), "panel_gemm::multiply needs AVX2 and FMA");
-    assert_eq!(a.len(), a_panels * k * MR, "multiply: left operand length");
+    assert_eq!(
+        Some(a.len()),
+        a_panels.checked_mul(k * MR),
+        "multiply: left operand length"
+    );
     assert!(
         ldc >= b.padded_cols(),
         "multiply: row stride below the padded width"
     );
+    // Checked: with a huge ldc a wrapped product would pass.
+    let needed = (a_panels * MR).checked_sub(1).map(|rows| {
+        rows.checked_mul(ldc)
+            .and_then(|v| v.checked_add(b.padded_cols()))
+    });
     assert!(
-        a_panels == 0 || c.len() >= (a_panels * MR - 1) * ldc + b.padded_cols(),
+        needed.is_none_or(|n| n.is_some_and(|n| c.len() >= n)),
         "multiply: output too short"
     );
     #[cfg(target_arch = "x86_64")]
@@ -245,50 +261,68 @@ mod tests {
             eprintln!("skipped: this CPU has no AVX2/FMA");
             return;
         }
-        let (m, k, n): (usize, usize, usize) = (13, 37, 41);
-        let a: Vec<f32> = (0..m * k)
-            .map(|i| ((i * 7 % 19) as f32 - 9.0) * 0.1)
-            .collect();
-        let b: Vec<f32> = (0..k * n)
-            .map(|i| ((i * 5 % 23) as f32 - 11.0) * 0.05)
-            .collect();
-        let panels_b = n.div_ceil(NR);
-        let mut data = vec![0.0; panels_b * k * NR];
-        for (row, col) in (0..k).flat_map(|r| (0..n).map(move |c| (r, c))) {
-            data[(col / NR * k + row) * NR + col % NR] = b[row * n + col];
-        }
-        let packed_b = PackedB::from_panels(k, n, data);
-        let panels = m.div_ceil(MR);
-        let mut packed_a = vec![f32::NAN; panels * k * MR];
-        for (p, out) in packed_a.chunks_exact_mut(k * MR).enumerate() {
-            let rows: Vec<&[f32]> = (p * MR..(p * MR + MR).min(m))
-                .map(|r| &a[r * k..(r + 1) * k])
+        // k = 8 and 32 end on a full 8-wide block (the packer's last groups go out lane by lane),
+        // 37 has a scalar tail, 1 only a tail, 0 nothing to multiply.
+        for k in [37usize, 32, 8, 1, 0] {
+            let (m, n) = (13usize, 41usize);
+            let a: Vec<f32> = (0..m * k)
+                .map(|i| ((i * 7 % 19) as f32 - 9.0) * 0.1)
                 .collect();
-            pack_rows(&rows, k, out);
-        }
-        let ldc = packed_b.padded_cols() + 3;
-        let mut c = vec![f32::NAN; panels * MR * ldc];
-        multiply(&packed_a, panels, &packed_b, &mut c, ldc);
-        for i in 0..m {
-            for j in 0..n {
-                let want: f32 = (0..k).map(|t| a[i * k + t] * b[t * n + j]).sum();
-                let got = c[i * ldc + j];
+            let b: Vec<f32> = (0..k * n)
+                .map(|i| ((i * 5 % 23) as f32 - 11.0) * 0.05)
+                .collect();
+            let panels_b = n.div_ceil(NR);
+            let mut data = vec![0.0; panels_b * k * NR];
+            for (row, col) in (0..k).flat_map(|r| (0..n).map(move |c| (r, c))) {
+                data[(col / NR * k + row) * NR + col % NR] = b[row * n + col];
+            }
+            let packed_b = PackedB::from_panels(k, n, data);
+            let panels = m.div_ceil(MR);
+            let mut packed_a = vec![f32::NAN; panels * k * MR];
+            for (p, out) in packed_a.chunks_exact_mut((k * MR).max(1)).enumerate() {
+                let rows: Vec<&[f32]> = (p * MR..(p * MR + MR).min(m))
+                    .map(|r| &a[r * k..(r + 1) * k])
+                    .collect();
+                pack_rows(&rows, k, out);
+            }
+            assert!(
+                packed_a.iter().all(|v| v.is_finite()),
+                "k = {k}: a slot left unpacked"
+            );
+            // The least output `multiply` accepts, then canaries it must leave alone.
+            let ldc = packed_b.padded_cols() + 3;
+            let least = (panels * MR - 1) * ldc + packed_b.padded_cols();
+            let mut c = vec![f32::NAN; least + 8];
+            multiply(&packed_a, panels, &packed_b, &mut c[..least], ldc);
+            assert!(
+                c[least..].iter().all(|v| v.is_nan()),
+                "k = {k}: wrote past the output"
+            );
+            for i in 0..m {
+                for j in 0..n {
+                    let want: f32 = (0..k).map(|t| a[i * k + t] * b[t * n + j]).sum();
+                    let got = c[i * ldc + j];
+                    assert!(
+                        (got - want).abs() < 1e-4,
+                        "k = {k}: C[{i}, {j}] = {got}, want {want}"
+                    );
+                }
+                // The padding columns of a real row are products with zero columns.
+                for j in n..packed_b.padded_cols() {
+                    assert_eq!(
+                        c[i * ldc + j],
+                        0.0,
+                        "k = {k}: padding column {j} of row {i}"
+                    );
+                }
+            }
+            // The padding rows of the last panel are zero rows of A.
+            for i in m..panels * MR {
                 assert!(
-                    (got - want).abs() < 1e-4,
-                    "C[{i}, {j}] = {got}, want {want}"
+                    c[i * ldc..i * ldc + n].iter().all(|&v| v == 0.0),
+                    "k = {k}: padding row {i}"
                 );
             }
-            // The padding columns of a real row are products with zero columns.
-            for j in n..packed_b.padded_cols() {
-                assert_eq!(c[i * ldc + j], 0.0, "padding column {j} of row {i}");
-            }
-        }
-        // The padding rows of the last panel are zero rows of A.
-        for i in m..panels * MR {
-            assert!(
-                c[i * ldc..i * ldc + n].iter().all(|&v| v == 0.0),
-                "padding row {i}"
-            );
         }
     }
 }

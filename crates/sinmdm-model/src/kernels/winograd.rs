@@ -382,7 +382,8 @@ pub(crate) fn convolve(
     channels: [usize; 2],
     keep_v: bool,
 ) -> Convolved {
-    if panel_gemm::available() && tiling.tiles() >= FUSED_FROM_TILES {
+    let [cin, cout] = channels;
+    if panel_gemm::available() && tiling.tiles() >= FUSED_FROM_TILES && cin > 0 && cout > 0 {
         let planes = packed_weight(w, transposed);
         return convolve_fused(x, &planes, bias, tiling, channels, keep_v, FUSED_TILES);
     }
@@ -585,6 +586,10 @@ fn convolve_fused(
     target: usize,
 ) -> Convolved {
     use panel_gemm::MR;
+    assert!(
+        planes.len() == N && planes.iter().all(|p| p.shape() == [cin, cout]),
+        "convolve_fused: six [Cin, Cout] weight planes"
+    );
     let (f, d) = (tiling.f, tiling.d);
     let tiles = tiling.tiles();
     let zero = vec![0.0f32; cin.max(cout)];
