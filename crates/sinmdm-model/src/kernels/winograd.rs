@@ -222,19 +222,12 @@ where
     let zero = vec![0.0f32; c];
     let mut buf = Unwritten::new(N * tiles * c);
     // One task per run of TILES_PER_TASK tiles, holding its rows of all six planes.
-    let mut chunks: Vec<_> = buf
-        .slots()
-        .chunks_mut(tiles * c)
-        .map(|plane| plane.chunks_mut(TILES_PER_TASK * c))
-        .collect();
-    let mut tasks: Vec<[&mut [MaybeUninit<f32>]; N]> = Vec::new();
-    loop {
-        let rows: Option<Vec<_>> = chunks.iter_mut().map(Iterator::next).collect();
-        let Some(Ok(rows)) = rows.map(<[_; N]>::try_from) else {
-            break;
-        };
-        tasks.push(rows);
-    }
+    let tasks = per_task(
+        buf.slots()
+            .chunks_mut(tiles * c)
+            .map(|plane| plane.chunks_mut(TILES_PER_TASK * c))
+            .collect(),
+    );
     tasks.into_par_iter().enumerate().for_each(|(j, mut rows)| {
         for i in 0..rows[0].len() / c {
             let (seq, t0) = tiling.locate(j * TILES_PER_TASK + i);
@@ -256,10 +249,20 @@ where
     tensor(unsafe { buf.assume_written() }, &[N, tiles, c])
 }
 
+/// The i-th pieces of the N planes' piece iterators together, one array per task, until a
+/// plane runs out.
+fn per_task<'a, T, I: Iterator<Item = &'a mut [T]>>(mut planes: Vec<I>) -> Vec<[&'a mut [T]; N]> {
+    std::iter::from_fn(|| {
+        let pieces: Option<Vec<_>> = planes.iter_mut().map(Iterator::next).collect();
+        <[_; N]>::try_from(pieces?).ok()
+    })
+    .collect()
+}
+
 /// `y [B, F, Cout]` (plus `bias` if given) from the products `M [6, T, Cout]`: `Aᵀ M` per tile.
 #[allow(unsafe_code)] // The buffer's slots are all written: see the SAFETY note.
 fn output_transform(m: &[f32], tiling: Tiling, cout: usize, bias: Option<&[f32]>) -> Vec<f32> {
-    let Tiling { f, d, .. } = tiling;
+    let f = tiling.f;
     let tiles = tiling.tiles();
     let zero = vec![0.0f32; cout];
     let bias = bias.unwrap_or(&zero);
@@ -271,24 +274,35 @@ fn output_transform(m: &[f32], tiling: Tiling, cout: usize, bias: Option<&[f32]>
             ys.par_chunks_mut(tiling.block() * cout)
                 .enumerate()
                 .for_each(|(q, block)| {
-                    let frames = block.len() / cout;
-                    for r in 0..d.min(frames) {
+                    write_block(block, tiling, cout, bias, |r| {
                         let n = tiling.index(seq, q, r);
-                        let plane =
-                            |l: usize| &m[(l * tiles + n) * cout..(l * tiles + n + 1) * cout];
-                        let planes: [&[f32]; N] = std::array::from_fn(plane);
-                        // The tile's output rows r, r + d, r + 2d, r + 3d of the block (fewer at
-                        // the clip's end).
-                        let mut rows = block.chunks_exact_mut(cout).skip(r).step_by(d);
-                        let outs: [Option<&mut [MaybeUninit<f32>]>; M] =
-                            std::array::from_fn(|_| rows.next());
-                        write_tile(&planes, outs, bias);
-                    }
+                        std::array::from_fn(|l| {
+                            &m[(l * tiles + n) * cout..(l * tiles + n + 1) * cout]
+                        })
+                    });
                 });
         });
     // SAFETY: the blocks cover every frame of every sequence, and in each block the tiles
     // r = 0..d write rows r, r + d, r + 2d, … up to the block's end: every row, all Cout values.
     unsafe { y.assume_written() }
+}
+
+/// The output transform of one block (`block`: its frames' rows, `Cout` each): each of its
+/// tiles r = 0..min(d, frames) writes rows r, r + d, r + 2d, r + 3d (fewer at the clip's end)
+/// from its six product rows `planes(r)`.
+fn write_block<'m>(
+    block: &mut [MaybeUninit<f32>],
+    tiling: Tiling,
+    cout: usize,
+    bias: &[f32],
+    planes: impl Fn(usize) -> [&'m [f32]; N],
+) {
+    let d = tiling.d;
+    for r in 0..d.min(block.len() / cout) {
+        let mut rows = block.chunks_exact_mut(cout).skip(r).step_by(d);
+        let outs: [Option<&mut [MaybeUninit<f32>]>; M] = std::array::from_fn(|_| rows.next());
+        write_tile(&planes(r), outs, bias);
+    }
 }
 
 /// `Aᵀ` of one tile's six product rows into its (up to) four output rows, plus the bias.
@@ -443,16 +457,12 @@ fn packed_weight(w: &FlexTensor, transposed: bool) -> Vec<panel_gemm::PackedB> {
     let (k, n) = if transposed { (cout, cin) } else { (cin, cout) };
     let panels = n.div_ceil(NR);
     let mut planes: Vec<Vec<f32>> = (0..N).map(|_| vec![0.0; panels * k * NR]).collect();
-    let mut per_plane: Vec<_> = planes
-        .iter_mut()
-        .map(|p| p.chunks_mut((k * NR).max(1)))
-        .collect();
-    let tasks: Vec<[&mut [f32]; N]> = (0..panels)
-        .filter_map(|_| {
-            let outs: Vec<_> = per_plane.iter_mut().filter_map(Iterator::next).collect();
-            <[_; N]>::try_from(outs).ok()
-        })
-        .collect();
+    let tasks = per_task(
+        planes
+            .iter_mut()
+            .map(|p| p.chunks_mut((k * NR).max(1)))
+            .collect(),
+    );
     // Row l of output channel o: `[Cin]` values.
     let row = |o: usize, l: usize| &rows[(o * N + l) * cin..(o * N + l + 1) * cin];
     tasks.into_par_iter().enumerate().for_each(|(p, mut outs)| {
@@ -603,20 +613,21 @@ fn convolve_fused(
     let mut kept = Unwritten::new(if keep_v { N * tiles * cin } else { 0 });
     // Each run's rows of the six kept planes (none when V is not kept).
     let mut vs: Vec<Option<[&mut [MaybeUninit<f32>]; N]>> = if keep_v {
-        let mut per_plane: Vec<std::vec::IntoIter<&mut [MaybeUninit<f32>]>> = kept
+        let per_plane = kept
             .slots()
             .chunks_mut(tiles * cin)
             .map(|plane| cut(plane, runs.iter().map(|r| r.tiles * cin)).into_iter())
             .collect();
-        runs.iter()
-            .map(|_| {
-                let rows: Vec<_> = per_plane.iter_mut().filter_map(Iterator::next).collect();
-                <[_; N]>::try_from(rows).ok()
-            })
-            .collect()
+        per_task(per_plane).into_iter().map(Some).collect()
     } else {
         runs.iter().map(|_| None).collect()
     };
+    // Every run writes its rows of the kept planes (the SAFETY note below relies on it).
+    assert_eq!(
+        vs.len(),
+        runs.len(),
+        "convolve_fused: a run without its kept rows"
+    );
     thread_local! {
         static SCRATCH: std::cell::RefCell<Scratch> = std::cell::RefCell::default();
     }
@@ -668,10 +679,12 @@ fn convolve_fused(
                 for (l, plane) in v.iter().enumerate() {
                     let packed = &mut s.packed[..panels * cin * MR];
                     for (p, out) in packed.chunks_exact_mut(cin * MR).enumerate() {
-                        let rows: Vec<&[f32]> = (p * MR..(p * MR + MR).min(n))
-                            .map(|t| &plane[t * cin..(t + 1) * cin])
-                            .collect();
-                        panel_gemm::pack_rows(&rows, cin, out);
+                        let count = MR.min(n - p * MR);
+                        let rows: [&[f32]; MR] = std::array::from_fn(|i| {
+                            let t = (p * MR + i).min(n - 1);
+                            &plane[t * cin..(t + 1) * cin]
+                        });
+                        panel_gemm::pack_rows(&rows[..count], cin, out);
                     }
                     let m = &mut s.m[l * cap_rows * ldc..(l + 1) * cap_rows * ldc];
                     panel_gemm::multiply(packed, panels, &planes[l], m, ldc);
@@ -679,21 +692,16 @@ fn convolve_fused(
                 // 3. The output transform of the run's blocks.
                 let m = &s.m;
                 let mut rest = ys;
-                for (seq, q, frames, here) in run.blocks(tiling) {
+                for (seq, q, frames, _) in run.blocks(tiling) {
                     let (block, tail) = std::mem::take(&mut rest).split_at_mut(frames * cout);
                     rest = tail;
-                    for r in 0..here {
+                    write_block(block, tiling, cout, bias, |r| {
                         let local_tile = tiling.index(seq, q, r) - run.first;
-                        let plane = |l: usize| {
+                        std::array::from_fn(|l| {
                             let at = (l * cap_rows + local_tile) * ldc;
                             &m[at..at + cout]
-                        };
-                        let planes: [&[f32]; N] = std::array::from_fn(plane);
-                        let mut rows = block.chunks_exact_mut(cout).skip(r).step_by(d);
-                        let outs: [Option<&mut [MaybeUninit<f32>]>; M] =
-                            std::array::from_fn(|_| rows.next());
-                        write_tile(&planes, outs, bias);
-                    }
+                        })
+                    });
                 }
             })
         });
