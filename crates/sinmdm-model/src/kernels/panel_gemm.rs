@@ -14,12 +14,17 @@
 //! - output `C`: row-major with a row stride of at least `NR ·` panels, every element of every
 //!   panel written (the padding rows and columns too).
 //!
-//! The micro-kernel keeps an MR × NR block of C in twelve AVX registers (6 rows × 2 × 8 floats)
-//! and, per k, loads two vectors of B and broadcasts six values of A: 12 FMAs for 8 loads. On
-//! one core of the project's Zen 3 it runs at 100–102 GFLOP/s over packed operands (its FMA
-//! peak is 104), against 98–100 for the `gemm` crate's whole call on warm operands.
+//! Two micro-kernels, picked per call by the CPU's features ([`Kernel::detect`]):
+//! - AVX2 + FMA: an MR × NR block of C in twelve AVX registers (6 rows × 2 × 8 floats); per k,
+//!   two vectors of B loaded and six values of A broadcast: 12 FMAs for 8 loads. On one core of
+//!   a Zen 3 it runs at 100–102 GFLOP/s over packed operands (its FMA peak is 104), against
+//!   98–100 for the `gemm` crate's whole call on warm operands.
+//! - AVX-512F: two right panels at once, an MR × 2·NR block in twelve 16-float registers; per k,
+//!   one vector from each panel and six broadcasts: the same 12 FMAs for 8 loads at twice the
+//!   width (an odd last panel alone, MR × NR). Where the CPU has 512-bit FMA units (Zen 5), the
+//!   AVX2 kernel reached half the `gemm` crate's AVX-512 speed.
 //!
-//! Only x86-64 with AVX2 and FMA runs it ([`available`]); elsewhere the caller takes the
+//! Only x86-64 with AVX2 and FMA runs either ([`available`]); elsewhere the caller takes the
 //! unfused path.
 
 #![allow(unsafe_code)]
@@ -29,15 +34,46 @@ pub(crate) const MR: usize = 6;
 /// Columns of a right panel (and of the micro-kernel's block of C).
 pub(crate) const NR: usize = 16;
 
-/// Whether this CPU runs the micro-kernel (checked once, then cached by std).
+/// Whether this CPU runs a micro-kernel (checked once, then cached by std).
 pub(crate) fn available() -> bool {
-    #[cfg(target_arch = "x86_64")]
-    {
-        std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
+    Kernel::detect().is_some()
+}
+
+/// A micro-kernel (see the module's notes). Every kernel reads the same packed layouts.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub(crate) enum Kernel {
+    /// MR × NR blocks in 256-bit registers.
+    Avx2,
+    /// MR × 2·NR blocks in 512-bit registers.
+    Avx512,
+}
+
+impl Kernel {
+    /// The widest kernel this CPU runs, `None` without AVX2 and FMA.
+    pub(crate) fn detect() -> Option<Kernel> {
+        Kernel::all().into_iter().find(|k| k.runs_here())
     }
-    #[cfg(not(target_arch = "x86_64"))]
-    {
-        false
+
+    /// Every kernel, widest first.
+    pub(crate) fn all() -> [Kernel; 2] {
+        [Kernel::Avx512, Kernel::Avx2]
+    }
+
+    /// Whether this CPU has the kernel's instructions.
+    pub(crate) fn runs_here(self) -> bool {
+        #[cfg(target_arch = "x86_64")]
+        {
+            use std::arch::is_x86_feature_detected as has;
+            match self {
+                Kernel::Avx2 => has!("avx2") && has!("fma"),
+                Kernel::Avx512 => has!("avx512f") && has!("avx2") && has!("fma"),
+            }
+        }
+        #[cfg(not(target_arch = "x86_64"))]
+        {
+            let _ = self;
+            false
+        }
     }
 }
 
@@ -97,8 +133,24 @@ pub(crate) fn pack_rows(rows: &[&[f32]], k: usize, out: &mut [f32]) {
 /// # Panics
 /// If the lengths do not match or this CPU lacks AVX2/FMA ([`available`]): caller bugs.
 pub(crate) fn multiply(a: &[f32], a_panels: usize, b: &PackedB, c: &mut [f32], ldc: usize) {
+    let kernel = Kernel::detect().expect("panel_gemm::multiply needs AVX2 and FMA");
+    multiply_with(kernel, a, a_panels, b, c, ldc);
+}
+
+/// [`multiply`] by the given kernel (which must run on this CPU).
+pub(crate) fn multiply_with(
+    kernel: Kernel,
+    a: &[f32],
+    a_panels: usize,
+    b: &PackedB,
+    c: &mut [f32],
+    ldc: usize,
+) {
     let k = b.k;
-    assert!(available(), "panel_gemm::multiply needs AVX2 and FMA");
+    assert!(
+        kernel.runs_here(),
+        "panel_gemm: {kernel:?} does not run here"
+    );
     assert_eq!(
         Some(a.len()),
         a_panels.checked_mul(k * MR),
@@ -117,23 +169,112 @@ pub(crate) fn multiply(a: &[f32], a_panels: usize, b: &PackedB, c: &mut [f32], l
         needed.is_none_or(|n| n.is_some_and(|n| c.len() >= n)),
         "multiply: output too short"
     );
-    #[cfg(target_arch = "x86_64")]
-    for p in 0..b.panels {
-        let bp = &b.data[p * k * NR..(p + 1) * k * NR];
+    let panel = |p: usize| &b.data[p * k * NR..(p + 1) * k * NR];
+    // Right panels taken one at a time, or two (AVX-512) with a last odd one alone.
+    let step = if kernel == Kernel::Avx512 { 2 } else { 1 };
+    let mut p = 0;
+    while p < b.panels {
+        let pair = step == 2 && p + 1 < b.panels;
+        let (b0, b1) = (panel(p), panel(if pair { p + 1 } else { p }));
         for i in 0..a_panels {
             let ap = &a[i * k * MR..(i + 1) * k * MR];
-            // SAFETY: AVX2 and FMA are present (asserted); the panels hold k · MR and k · NR
-            // values, and C's block (MR rows from row i · MR, NR columns from p · NR, row stride
-            // ldc) lies inside `c` (asserted above).
+            let cp = c[i * MR * ldc + p * NR..].as_mut_ptr();
+            #[cfg(target_arch = "x86_64")]
+            // SAFETY: the kernel's instructions are present (asserted); the panels hold k · MR
+            // and k · NR values, and C's block (MR rows from row i · MR, NR columns from p · NR,
+            // or 2·NR for a pair, which p + 1 < panels keeps inside the padded width; row
+            // stride ldc) lies inside `c` (asserted above).
             unsafe {
-                avx2::kernel(
-                    k,
-                    ap.as_ptr(),
-                    bp.as_ptr(),
-                    c[i * MR * ldc + p * NR..].as_mut_ptr(),
-                    ldc,
-                )
+                match (kernel, pair) {
+                    (Kernel::Avx2, _) => avx2::kernel(k, ap.as_ptr(), b0.as_ptr(), cp, ldc),
+                    (Kernel::Avx512, true) => {
+                        avx512::kernel_pair(k, ap.as_ptr(), b0.as_ptr(), b1.as_ptr(), cp, ldc)
+                    }
+                    (Kernel::Avx512, false) => {
+                        avx512::kernel_one(k, ap.as_ptr(), b0.as_ptr(), cp, ldc)
+                    }
+                }
             };
+            #[cfg(not(target_arch = "x86_64"))]
+            let _ = (ap, cp, b1);
+        }
+        p += if pair { 2 } else { 1 };
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+mod avx512 {
+    use super::{MR, NR};
+    use std::arch::x86_64::*;
+
+    /// One MR × 2·NR block of C (row stride `ldc`) = the left panel times two right panels
+    /// (columns `0..NR` from `b0`, `NR..2·NR` from `b1`) over `k`.
+    ///
+    /// # Safety
+    /// AVX-512F present; `a` points at `k · MR` values, `b0` and `b1` at `k · NR` each, and C's
+    /// block (MR rows of 2·NR values, row stride `ldc`) is writable.
+    #[target_feature(enable = "avx512f")]
+    pub(super) unsafe fn kernel_pair(
+        k: usize,
+        a: *const f32,
+        b0: *const f32,
+        b1: *const f32,
+        c: *mut f32,
+        ldc: usize,
+    ) {
+        let mut acc = [[_mm512_setzero_ps(); 2]; MR];
+        for kk in 0..k {
+            // SAFETY: kk < k, so every read stays inside the panels.
+            unsafe {
+                let (v0, v1) = (
+                    _mm512_loadu_ps(b0.add(kk * NR)),
+                    _mm512_loadu_ps(b1.add(kk * NR)),
+                );
+                let ap = a.add(kk * MR);
+                for (r, row) in acc.iter_mut().enumerate() {
+                    let x = _mm512_set1_ps(*ap.add(r));
+                    row[0] = _mm512_fmadd_ps(x, v0, row[0]);
+                    row[1] = _mm512_fmadd_ps(x, v1, row[1]);
+                }
+            }
+        }
+        for (r, row) in acc.iter().enumerate() {
+            // SAFETY: row r of the block, 2·NR values, is writable (the caller's contract).
+            unsafe {
+                let p = c.add(r * ldc);
+                _mm512_storeu_ps(p, row[0]);
+                _mm512_storeu_ps(p.add(NR), row[1]);
+            }
+        }
+    }
+
+    /// One MR × NR block of C (row stride `ldc`) = the left panel times one right panel.
+    ///
+    /// # Safety
+    /// AVX-512F present; `a` points at `k · MR` values, `b` at `k · NR`, and C's block (MR rows
+    /// of NR values, row stride `ldc`) is writable.
+    #[target_feature(enable = "avx512f")]
+    pub(super) unsafe fn kernel_one(
+        k: usize,
+        a: *const f32,
+        b: *const f32,
+        c: *mut f32,
+        ldc: usize,
+    ) {
+        let mut acc = [_mm512_setzero_ps(); MR];
+        for kk in 0..k {
+            // SAFETY: kk < k, so both reads stay inside the panels.
+            unsafe {
+                let v = _mm512_loadu_ps(b.add(kk * NR));
+                let ap = a.add(kk * MR);
+                for (r, row) in acc.iter_mut().enumerate() {
+                    *row = _mm512_fmadd_ps(_mm512_set1_ps(*ap.add(r)), v, *row);
+                }
+            }
+        }
+        for (r, row) in acc.iter().enumerate() {
+            // SAFETY: row r of the block, NR values, is writable (the caller's contract).
+            unsafe { _mm512_storeu_ps(c.add(r * ldc), *row) };
         }
     }
 }
@@ -257,14 +398,30 @@ mod tests {
     /// k that is not a multiple of 8 (the packer's scalar tail).
     #[test]
     fn packed_product_matches_the_definition() {
-        if !available() {
+        let kernels: Vec<Kernel> = Kernel::all()
+            .into_iter()
+            .filter(|k| k.runs_here())
+            .collect();
+        if kernels.is_empty() {
             eprintln!("skipped: this CPU has no AVX2/FMA");
             return;
         }
+        if kernels.len() < Kernel::all().len() {
+            eprintln!("this CPU runs only {kernels:?}: the others stay untested here");
+        }
+        for kernel in kernels {
+            product_matches_the_definition(kernel);
+        }
+    }
+
+    fn product_matches_the_definition(kernel: Kernel) {
         // k = 8 and 32 end on a full 8-wide block (the packer's last groups go out lane by lane),
         // 37 has a scalar tail, 1 only a tail, 0 nothing to multiply.
-        for k in [37usize, 32, 8, 1, 0] {
-            let (m, n) = (13usize, 41usize);
+        // n = 41: three right panels (AVX-512: a pair, then one alone); 32: a pair only.
+        for (k, (m, n)) in [37usize, 32, 8, 1, 0]
+            .into_iter()
+            .flat_map(|k| [(13usize, 41usize), (7, 32)].map(|s| (k, s)))
+        {
             let a: Vec<f32> = (0..m * k)
                 .map(|i| ((i * 7 % 19) as f32 - 9.0) * 0.1)
                 .collect();
@@ -287,16 +444,16 @@ mod tests {
             }
             assert!(
                 packed_a.iter().all(|v| v.is_finite()),
-                "k = {k}: a slot left unpacked"
+                "{kernel:?} k = {k} n = {n}: a slot left unpacked"
             );
             // The least output `multiply` accepts, then canaries it must leave alone.
             let ldc = packed_b.padded_cols() + 3;
             let least = (panels * MR - 1) * ldc + packed_b.padded_cols();
             let mut c = vec![f32::NAN; least + 8];
-            multiply(&packed_a, panels, &packed_b, &mut c[..least], ldc);
+            multiply_with(kernel, &packed_a, panels, &packed_b, &mut c[..least], ldc);
             assert!(
                 c[least..].iter().all(|v| v.is_nan()),
-                "k = {k}: wrote past the output"
+                "{kernel:?} k = {k} n = {n}: wrote past the output"
             );
             for i in 0..m {
                 for j in 0..n {
@@ -304,7 +461,7 @@ mod tests {
                     let got = c[i * ldc + j];
                     assert!(
                         (got - want).abs() < 1e-4,
-                        "k = {k}: C[{i}, {j}] = {got}, want {want}"
+                        "{kernel:?} k = {k} n = {n}: C[{i}, {j}] = {got}, want {want}"
                     );
                 }
                 // The padding columns of a real row are products with zero columns.
@@ -312,7 +469,7 @@ mod tests {
                     assert_eq!(
                         c[i * ldc + j],
                         0.0,
-                        "k = {k}: padding column {j} of row {i}"
+                        "{kernel:?} k = {k} n = {n}: padding column {j} of row {i}"
                     );
                 }
             }
@@ -320,7 +477,7 @@ mod tests {
             for i in m..panels * MR {
                 assert!(
                     c[i * ldc..i * ldc + n].iter().all(|&v| v == 0.0),
-                    "k = {k}: padding row {i}"
+                    "{kernel:?} k = {k} n = {n}: padding row {i}"
                 );
             }
         }
