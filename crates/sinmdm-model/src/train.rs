@@ -5,8 +5,9 @@
 //! stepped after every optimizer step).
 //!
 //! Reproducibility: every random draw of a step comes from one ChaCha8 stream, in this order: r
-//! (if augmenting), the B timesteps, the B·C·w noise values, then a 64-bit seed for the backend
-//! RNG that drives dropout. A checkpoint stores weights, optimizer moments, step and that stream's
+//! (if augmenting), the crops' starts (if cropping), the B timesteps, a 64-bit seed for the B·C·w
+//! noise values (drawn in parallel chunks, each chunk its own ChaCha8 stream of that seed), then a
+//! 64-bit seed for the backend RNG that drives dropout. A checkpoint stores weights, optimizer moments, step and that stream's
 //! state, so a resumed run continues with the same losses as an uninterrupted one. The backend
 //! RNG is process-global on CPU: concurrent users of it in the same process break that guarantee.
 //!
@@ -380,8 +381,26 @@ pub struct Trainer {
     loss_weights: Option<Vec<f64>>,
 }
 
-fn normals(rng: &mut ChaCha8Rng, n: usize) -> Vec<f32> {
-    (0..n).map(|_| StandardNormal.sample(rng)).collect()
+/// Values per chunk of a step's noise.
+const NOISE_CHUNK: usize = 1 << 15;
+
+/// `n` standard normals from `seed`, drawn in parallel: chunk i of [`NOISE_CHUNK`] values is
+/// ChaCha8 stream i of that seed, so the values depend on neither the thread count nor the
+/// order the chunks run in. (Drawn in one stream, the paper step's 1.4 M values took about
+/// 7 ms on one thread while the other waited.)
+fn normals(seed: u64, n: usize) -> Vec<f32> {
+    use rayon::prelude::*;
+    let mut out = vec![0.0f32; n];
+    out.par_chunks_mut(NOISE_CHUNK)
+        .enumerate()
+        .for_each(|(i, chunk)| {
+            let mut rng = ChaCha8Rng::seed_from_u64(seed);
+            rng.set_stream(i as u64);
+            for v in chunk {
+                *v = StandardNormal.sample(&mut rng);
+            }
+        });
+    out
 }
 
 impl Trainer {
@@ -497,7 +516,7 @@ impl Trainer {
         let steps: Vec<usize> = (0..b)
             .map(|_| self.rng.random_range(0..DIFFUSION_STEPS))
             .collect();
-        let noise = normals(&mut self.rng, b * c * w);
+        let noise = normals(self.rng.random(), b * c * w);
         let backend_seed: u64 = self.rng.random();
         self.device.seed(backend_seed);
 
@@ -705,6 +724,36 @@ impl Trainer {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The parallel noise draw gives the same values on one thread as on two, its chunks are
+    /// different streams (not one stream repeated), and the values are standard normals.
+    #[test]
+    fn noise_is_the_same_on_any_thread_count() {
+        let n = 3 * NOISE_CHUNK + 123;
+        let draw = |threads: usize| {
+            rayon::ThreadPoolBuilder::new()
+                .num_threads(threads)
+                .build()
+                .unwrap()
+                .install(|| normals(42, n))
+        };
+        let one = draw(1);
+        assert_eq!(one, draw(2));
+        assert_eq!(one.len(), n);
+        assert_ne!(one[..64], one[NOISE_CHUNK..NOISE_CHUNK + 64]);
+        assert_ne!(one, normals(43, n));
+        let mean = one.iter().map(|&v| f64::from(v)).sum::<f64>() / n as f64;
+        let var = one
+            .iter()
+            .map(|&v| (f64::from(v) - mean).powi(2))
+            .sum::<f64>()
+            / n as f64;
+        // 98 427 values: the mean's standard error is 0.003, the variance's about 0.005.
+        assert!(
+            mean.abs() < 0.015 && (var - 1.0).abs() < 0.025,
+            "{mean} {var}"
+        );
+    }
 
     #[test]
     fn presets_validate_and_lr_decays() {
