@@ -109,6 +109,17 @@ fn main() {
             .sum()
             .backward();
     });
+    // The loss at the training shape (the clip's 174 channels, channels first).
+    let x0 = rnd([b, 174, f], &ad);
+    let pred = rnd([b, 174, f], &ad).require_grad();
+    time("mse_per_item f+b (fused)", iters, || {
+        let _ = mse_per_item(x0.clone(), pred.clone()).mean().backward();
+    });
+    time("mse_per_item f+b (burn ops)", iters, || {
+        let _ = mse_per_item_reference(x0.clone(), pred.clone())
+            .mean()
+            .backward();
+    });
     let x2 = rnd([b * f, c], &ad).require_grad();
     let w2 = rnd([c, c], &ad).require_grad();
     time("matmul [BF,C]x[C,C] f+b", iters, || {

@@ -300,12 +300,7 @@ impl ModuleVisitor for Materialize {
 
 /// Per-item loss `mean_{c,f} (x0 − pred)²`, `[B]` (the reference's `mean_flat`).
 pub fn loss_per_item(x0: Tensor<3>, pred: Tensor<3>) -> Tensor<1> {
-    let [b, c, f] = x0.dims();
-    (x0 - pred)
-        .square()
-        .reshape([b, c * f])
-        .mean_dim(1)
-        .reshape([b])
+    crate::kernels::mse_per_item(x0, pred)
 }
 
 /// The Min-SNR-γ weight of each timestep for an x0 loss, `min(SNR(t), γ)` with

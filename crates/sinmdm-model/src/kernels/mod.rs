@@ -27,10 +27,12 @@ pub mod conv_k3;
 pub mod dropout;
 pub mod group_norm_act;
 pub mod linear;
+pub mod mse;
 pub mod window_attention;
 
 pub use conv_k3::{conv_k3, conv_k3_dilated, conv_k3_dilated_reference, conv_k3_reference};
 pub use dropout::{dropout, dropout_reference};
 pub use group_norm_act::{Activation, GroupNormSpec, group_norm_act, group_norm_act_reference};
 pub use linear::{linear, linear_reference};
+pub use mse::{mse_per_item, mse_per_item_reference};
 pub use window_attention::{window_attention, window_attention_reference};
