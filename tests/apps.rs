@@ -309,9 +309,11 @@ fn expansion_keeps_the_middle_and_synthesizes_both_ends() {
     println!(
         "expansion: kept max error {err:e}; seeds differ by {d_pre:.3} (prefix), {d_suf:.3} (suffix)"
     );
-    // Constrained by the kept middle, the tiny fixture's ends vary less than free samples do
-    // (0.004–0.007 with the default sampler), still far above f32 noise.
-    assert!(d_pre > 2e-3 && d_suf > 2e-3);
+    // Constrained by the kept middle, the tiny fixture's ends vary less than free samples do,
+    // and by how much depends on the trained model: over three training seeds and four pairs
+    // of sampling seeds each, 0.0008 to 0.067 (the default seed's model: 0.0008 to 0.002).
+    // Ignored seeds, or ends copied from anywhere, give 0; f32 noise is about 1e-6.
+    assert!(d_pre > 2e-4 && d_suf > 2e-4, "{d_pre} {d_suf}");
 }
 
 #[test]
