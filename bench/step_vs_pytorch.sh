@@ -3,7 +3,7 @@
 # baseline (../shared/bench/pytorch_step.py), same shapes, same 2 threads, in one run, the two
 # programs alternating ROUNDS times so that both see the same machine load: each round's ratio
 # is ours / PyTorch's of that round, and the table gives the rounds' medians and the ratios'
-# range (PyTorch's own step moved by up to 30 % between runs a minute apart here, ours by 4 %).
+# range (on one machine PyTorch's paper step took 408–638 ms within minutes, ours 214–290).
 # Writes a Markdown table.
 #
 # Usage: bash bench/step_vs_pytorch.sh [OUT.md]   (default bench/results/step_speed.md)
@@ -62,7 +62,7 @@ done
   echo
   echo "Hardware: $(nproc) cores, $(grep -m1 'model name' /proc/cpuinfo | cut -d: -f2 | sed 's/^ //'); $(uname -sr)."
   echo "PyTorch $("$PYTHON" -c 'import torch; print(torch.__version__)'); sinmdm $(git rev-parse --short HEAD 2>/dev/null || echo '?') (release build, Flex backend with the fused kernels)."
-  echo "Both programs with 2 threads, run alternately $ROUNDS times in one session ($(date -u +%Y-%m-%d)), each time the median of $ITERS timed iterations after one warm-up; the table gives the medians over the rounds, ratio = the median of the rounds' ratios (their range in brackets)."
+  echo "Both programs with 2 threads, run alternately $ROUNDS times in one session ($(date -u +%Y-%m-%d)), each time the median of $ITERS timed iterations after one warm-up; the table gives the medians over the rounds, train and sample ratio = the median of the rounds' ratios (their range in brackets), the unprepared one that of the medians."
   echo "Command: \`bash bench/step_vs_pytorch.sh\`. train = forward + backward + AdamW; sample = one denoising forward, batch 1: for sinmdm a step of a 100-step respaced run, whose timesteps the sampler prepares once (their conditioning in one batch; that preparation's share of a step is included), and, in the next column, the same forward without the preparation."
   echo
   echo "| config | B | frames | C | width | PyTorch train ms | sinmdm train ms | ratio | PyTorch sample ms (B=1) | sinmdm sample ms (B=1) | ratio | sinmdm unprepared ms | ratio | sinmdm train peak RSS MiB | RSS growth over the second half of the steps MiB |"
@@ -70,15 +70,15 @@ done
   for cfg in "${CONFIGS[@]}"; do
     read -r name b f c w <<<"$cfg"
     "$PYTHON" - "$tmp/$name.torch.json" "$tmp/$name.ours.json" "$name" "$b" "$f" "$c" "$w" <<'PY'
-import json, sys
+import json, statistics, sys
 t, o = (json.load(open(p)) for p in sys.argv[1:3])
 name, b, f, c, w = sys.argv[3:8]
 tt, ot = t["train_step_ms"], o["train_step_ms"]
 ts, os_ = t["sample_step_ms_b1"], o["sample_step_ms_b1"]
 def ratio(key):
-    r = sorted(o["ratios"][key])
-    med = r[len(r) // 2] if len(r) % 2 else (r[len(r) // 2 - 1] + r[len(r) // 2]) / 2
-    return f"{med:.2f} [{r[0]:.2f}, {r[-1]:.2f}]" if len(r) > 1 else f"{med:.2f}"
+    r = o["ratios"][key]
+    med = statistics.median(r)
+    return f"{med:.2f} [{min(r):.2f}, {max(r):.2f}]" if len(r) > 1 else f"{med:.2f}"
 peak, growth = o.get("train_peak_rss_mib"), o.get("train_rss_growth_mib")
 cold = o.get("sample_step_ms_b1_unprepared", os_)
 fmt = lambda v: "–" if v is None else f"{v:.0f}"

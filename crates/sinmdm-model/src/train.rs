@@ -5,10 +5,11 @@
 //! stepped after every optimizer step).
 //!
 //! Reproducibility: every random draw of a step comes from one ChaCha8 stream, in this order: r
-//! (if augmenting), the crops' starts (if cropping), the B timesteps, a 64-bit seed for the B·C·w
-//! noise values (drawn in parallel chunks, each chunk its own ChaCha8 stream of that seed), then a
-//! 64-bit seed for the backend RNG that drives dropout. A checkpoint stores weights, optimizer moments, step and that stream's
-//! state, so a resumed run continues with the same losses as an uninterrupted one. The backend
+//! (if augmenting), the crops' starts (if cropping), the B timesteps, a 64-bit seed for the
+//! B·C·w noise values (drawn in parallel chunks, each chunk its own ChaCha8 stream of that
+//! seed), then a 64-bit seed for the backend RNG that drives dropout. A checkpoint stores
+//! weights, optimizer moments, step and that stream's state, so a resumed run continues with the
+//! same losses as an uninterrupted one. The backend
 //! RNG is process-global on CPU: concurrent users of it in the same process break that guarantee.
 //!
 //! Checkpoints use the model-file format with kind `checkpoint` (see [`crate::model_file`]).

@@ -1,10 +1,11 @@
 //! The training loss per batch item: `loss[b] = mean_i (x0[b, i] − pred[b, i])²` over all of an
 //! item's other axes, with `∂pred = −∂x0 = −2 (x0 − pred) · ∂loss[b] / n` (n values per item).
 //!
-//! Flex path: why not Burn's ops (`(x0 − pred).square()`, a reshape, `mean_dim`)? On the paper's
-//! training shape (64 × 174 × 128) those and their backward ran on one thread in 5 ms a step
-//! while the other thread waited: the subtraction, the square and the reduction each pass over
-//! the 1.4 M values and keep a copy for the backward pass. Here the forward pass reads both
+//! Flex path: why not Burn's ops (`(x0 − pred).square()`, a reshape, `mean_dim`)? Flex runs
+//! each of them, forward and backward, on one thread, a pass over all 1.4 M values of the
+//! paper's training shape (64 × 174 × 128) apiece, while the other thread waits: the trainer's
+//! loss took 4–5 ms of a step (in a slow stretch of 415–476 ms steps), and `bench_ops` times
+//! their forward and backward at 2.25 ms against 0.99 here. Here the forward pass reads both
 //! inputs once, one item per task, and keeps only their handles; the backward pass recomputes
 //! the difference, in parallel too.
 

@@ -171,11 +171,11 @@ pub(crate) fn multiply_with(
     );
     let panel = |p: usize| &b.data[p * k * NR..(p + 1) * k * NR];
     // Right panels taken one at a time, or two (AVX-512) with a last odd one alone.
-    let step = if kernel == Kernel::Avx512 { 2 } else { 1 };
     let mut p = 0;
     while p < b.panels {
-        let pair = step == 2 && p + 1 < b.panels;
-        let (b0, b1) = (panel(p), panel(if pair { p + 1 } else { p }));
+        let pair = kernel == Kernel::Avx512 && p + 1 < b.panels;
+        let b0 = panel(p);
+        let b1 = if pair { panel(p + 1) } else { b0 };
         for i in 0..a_panels {
             let ap = &a[i * k * MR..(i + 1) * k * MR];
             let cp = c[i * MR * ldc + p * NR..].as_mut_ptr();
