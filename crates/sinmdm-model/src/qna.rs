@@ -15,6 +15,7 @@
 //! the per-window maximum: allowed by MODEL.md §2.5; the reference does not).
 
 use crate::kernels::{Activation, linear, window_attention};
+use crate::kernels::conv_k3::inference_layout;
 use burn::module::Param;
 use burn::nn::conv::Conv1d;
 use burn::nn::{GroupNorm, Initializer};
@@ -72,10 +73,13 @@ impl QnA {
         }
     }
 
-    /// This layer with [`Self::fused_projection`] computed once and kept, for a network that
-    /// only samples (its parameters must not change afterwards).
+    /// This layer with [`Self::fused_projection`] computed once and kept, and its output
+    /// projection's weight in [`inference_layout`] (read in place, see
+    /// [`conv1_matrix`]), for a network that only samples (its parameters must not change
+    /// afterwards).
     pub(crate) fn prepared_for_inference(mut self) -> Self {
         self.fused = Some(self.fused_projection());
+        self.to_out.weight = self.to_out.weight.map(inference_layout);
         self
     }
 

@@ -151,7 +151,7 @@ impl UNet {
         self
     }
 
-    /// The same network with its kernel-3 convolution weights stored in
+    /// The same network with its convolution weights (kernel 3 and 1×1) stored in
     /// [`inference_layout`](crate::kernels::conv_k3::inference_layout), which the CPU sampling
     /// path reads as its GEMM operand in place instead of re-laying every weight out at every
     /// step, and with each QnA layer's fused projection computed once
@@ -169,6 +169,7 @@ impl UNet {
         for block in [&mut self.in1_res, &mut self.out0_res, &mut self.out1_res] {
             block.in_conv = prepare(block.in_conv.clone());
             block.out_conv = prepare(block.out_conv.clone());
+            block.skip = block.skip.take().map(prepare);
         }
         self.in1_attn = self.in1_attn.prepared_for_inference();
         self.out0_attn = self.out0_attn.prepared_for_inference();

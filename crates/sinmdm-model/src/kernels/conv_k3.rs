@@ -114,9 +114,10 @@ pub fn conv_k3_dilated_with(
     conv_k3_dilated_reference(x, weight, bias, d)
 }
 
-/// `weight [Cout, Cin, 3]` with the same values, stored as a contiguous `[3, Cin, Cout]` buffer
+/// `weight [Cout, Cin, K]` with the same values, stored as a contiguous `[K, Cin, Cout]` buffer
 /// seen through a transposed view: for the Flex path without autodiff (sampling), that buffer
-/// is im2col's GEMM operand as it lies, so a network prepared once this way
+/// is im2col's GEMM operand as it lies (for K = 1 the 1×1 convolution's matrix `[Cin, Cout]`,
+/// see `channels_last::conv1_matrix`), so a network prepared once this way
 /// (`UNet::prepared_for_inference`) skips a re-layout per convolution and step. Every other
 /// consumer sees an ordinary `[Cout, Cin, 3]` tensor (Winograd's weight transforms read it
 /// through its strides; im2col with autodiff copies it back).
