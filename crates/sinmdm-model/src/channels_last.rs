@@ -102,3 +102,51 @@ pub(crate) fn norm_scale_shift_act(
     let shift = beta.reshape([1, c]) * one_plus + t;
     group_norm_act(x, scale, shift, spec(norm, activation))
 }
+
+#[cfg(all(test, feature = "flex"))]
+mod tests {
+    use super::*;
+    use crate::kernels::bridge;
+    use crate::kernels::conv_k3::inference_layout;
+    use crate::resblock::torch_conv;
+
+    /// Where a tensor's first element lies (its storage plus offset) and its strides.
+    fn placement<const D: usize>(t: &Tensor<D>) -> (*const f32, Vec<isize>) {
+        let flex = bridge::into_flex(bridge::peek(t));
+        let start = flex.layout().start_offset();
+        let ptr = flex.storage::<f32>()[start..].as_ptr();
+        (ptr, flex.layout().strides().to_vec())
+    }
+
+    #[test]
+    fn a_1x1_weight_in_inference_layout_is_its_matrix_in_place() {
+        let dev = Device::flex();
+        let (cin, cout) = (7, 5);
+        let mut conv = torch_conv(cin, cout, 1, &dev);
+        let want = conv.weight.val().reshape([cout, cin]).transpose();
+        // An ordinary weight: the matrix is a row-major copy with the same values.
+        let copied = conv1_matrix(&conv);
+        assert_eq!(placement(&copied).1, vec![cout as isize, 1]);
+        assert_ne!(placement(&copied).0, placement(&conv.weight.val()).0);
+        copied
+            .clone()
+            .into_data()
+            .assert_eq(&want.clone().into_data(), true);
+        // In inference layout: the same values, read where they lie.
+        conv.weight = conv.weight.map(inference_layout);
+        let in_place = conv1_matrix(&conv);
+        assert_eq!(
+            placement(&in_place),
+            (placement(&conv.weight.val()).0, vec![cout as isize, 1])
+        );
+        in_place.into_data().assert_eq(&want.into_data(), true);
+        // And the convolution computes the same either way.
+        let x = Tensor::<3>::random([2, 9, cin], burn::tensor::Distribution::Default, &dev);
+        let plain = torch_conv(cin, cout, 1, &dev);
+        let mut laid = plain.clone();
+        laid.weight = laid.weight.map(inference_layout);
+        conv1(&laid, x.clone(), None)
+            .into_data()
+            .assert_approx_eq::<f32>(&conv1(&plain, x, None).into_data(), Default::default());
+    }
+}

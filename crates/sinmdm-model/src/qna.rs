@@ -14,8 +14,8 @@
 //! softmax and weighted sum are one fused op (`crate::kernels::window_attention`, which subtracts
 //! the per-window maximum: allowed by MODEL.md §2.5; the reference does not).
 
-use crate::kernels::{Activation, linear, window_attention};
 use crate::kernels::conv_k3::inference_layout;
+use crate::kernels::{Activation, linear, window_attention};
 use burn::module::Param;
 use burn::nn::conv::Conv1d;
 use burn::nn::{GroupNorm, Initializer};

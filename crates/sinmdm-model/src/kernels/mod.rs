@@ -7,7 +7,7 @@
 //! know which backend it runs on.
 
 #[cfg(feature = "flex")]
-mod bridge;
+pub(crate) mod bridge;
 #[cfg(feature = "flex")]
 mod fast_math;
 #[cfg(feature = "flex")]
