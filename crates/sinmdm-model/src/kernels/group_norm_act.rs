@@ -156,8 +156,14 @@ mod fast {
     /// still spread over several threads (a 128-frame sequence makes 4 tasks).
     const ROWS_PER_TASK: usize = 32;
 
+    // The loops below have an AVX-512 version besides the AVX2 one: on Zen 5 (`bench_ops`, four
+    // alternating runs of two builds, the medians of each run's minimum) the forward ran 0.69×
+    // and forward + backward 0.87× the AVX2 build's time, while ops left unchanged in the same
+    // runs read 0.91–0.96. The other kernels' loops measured no gain from it (window attention
+    // 1.23×, the Winograd transforms 1.12–1.17× in one such set), so they stay AVX2.
+
     /// Per-group mean and 1/√(var + eps) of one sequence `xb [F, C]` (two-pass variance).
-    #[multiversion(targets("x86_64+avx2+fma"))]
+    #[multiversion(targets("x86_64+avx512f+avx512bw+avx512vl+avx2+fma", "x86_64+avx2+fma"))]
     fn sequence_stats(xb: &[f32], c: usize, groups: usize, eps: f64) -> (Vec<f32>, Vec<f32>) {
         let cg = c / groups;
         let count = (xb.len() / c * cg) as f64;
@@ -204,7 +210,7 @@ mod fast {
 
     /// Backward pass A over one sequence: writes gz = ∂y/∂z·gy into `gz` and returns the
     /// per-channel Σ_t gz·n and Σ_t gz.
-    #[multiversion(targets("x86_64+avx2+fma"))]
+    #[multiversion(targets("x86_64+avx512f+avx512bw+avx512vl+avx2+fma", "x86_64+avx2+fma"))]
     fn grad_pass_a<'k, const SILU: bool>(
         gz: &mut [MaybeUninit<f32>],
         xb: &[f32],
@@ -248,7 +254,7 @@ mod fast {
     }
 
     /// Backward pass B: gx = rstd·(gz·scale − k1 − n·k2), in place over `gz`.
-    #[multiversion(targets("x86_64+avx2+fma"))]
+    #[multiversion(targets("x86_64+avx512f+avx512bw+avx512vl+avx2+fma", "x86_64+avx2+fma"))]
     fn grad_pass_b<'k>(
         g: &mut [f32],
         xb: &[f32],
@@ -283,7 +289,7 @@ mod fast {
     }
 
     /// `y = act(x·a + d)` over whole rows of `c = a.len()` channels.
-    #[multiversion(targets("x86_64+avx2+fma"))]
+    #[multiversion(targets("x86_64+avx512f+avx512bw+avx512vl+avx2+fma", "x86_64+avx2+fma"))]
     fn normalise_rows(
         y: &mut [MaybeUninit<f32>],
         x: &[f32],
