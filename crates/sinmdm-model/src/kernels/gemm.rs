@@ -295,6 +295,26 @@ fn column_blocks(m: usize, n: usize, width: usize) -> Vec<[usize; 4]> {
         .collect()
 }
 
+/// The `gemm` crate's single-thread threshold for packing its left operand (ours is the right
+/// one, the weight, as it transposes a row-major product), in units of its micro-kernel's width:
+/// it packs the weight at every call unless the product has at most this many micro-kernel
+/// widths of rows (8 by default: 48 rows with its x86 kernels, 6 columns wide). At 32 (192 rows) a
+/// sampling step's products (128 frames, every level) read the weight in place instead of
+/// repacking it each step, and a paper training step's products (1,024-row blocks, weight
+/// gradients of 256 or more columns) still pack as before. Measured on Zen 5 with 2 threads,
+/// alternating runs: a paper-width sampling step 0.91–0.99× the time (four sets, each the
+/// median ratio of 10 pairs; 0.94 in two), 300 frames at the fast preset's width 0.96×; training steps
+/// unchanged (paper 0.99×, fast preset 1.00×). At 64 the paper's weight gradients were left
+/// unpacked too, and its training step read 1.04×.
+const LHS_PACKING_WIDTHS: usize = 32;
+
+/// Sets [`LHS_PACKING_WIDTHS`] once for the process (the setting is the `gemm` crate's global;
+/// only products with few rows see it).
+fn configure_gemm() {
+    static ONCE: std::sync::Once = std::sync::Once::new();
+    ONCE.call_once(|| gemm::set_lhs_packing_threshold_single_thread(LHS_PACKING_WIDTHS));
+}
+
 /// `dst = lhs · rhs` for an `[m, cols]` output at row stride `dst_rs`, the operands at the
 /// strides of their [`Operand`]s, by the `gemm` crate on the calling thread (`read_dst =
 /// false`: only written; `matmul` splits a large product into tasks).
@@ -309,6 +329,7 @@ unsafe fn gemm_raw(
     (lhs, a): (*const f32, &Operand<'_>),
     (rhs, b): (*const f32, &Operand<'_>),
 ) {
+    configure_gemm();
     // SAFETY: the caller's guarantees are the GEMM's requirements.
     unsafe {
         gemm::gemm(
@@ -418,6 +439,36 @@ mod tests {
 
     /// The split plans (row blocks, batched row blocks, a K split) at 2 and 3 threads, which
     /// decide how many blocks and parts there are (one thread runs no K split).
+    /// The weight of a product with few rows is read in place (no packing): still the product
+    /// (against a plain triple loop in f64, as Flex's own matmul runs the same crate) at the
+    /// rows either side of the threshold, the weight row-major and transposed.
+    #[test]
+    fn the_packing_threshold_is_set_and_products_either_side_of_it_agree() {
+        let (k, n) = (300, 70);
+        let w = dense(k, n, 15.0);
+        let wt = view(&dense(n, k, 15.0), &[k, n], &[1, k as isize], 0);
+        for rows in [1, 6, 191, 192, 193, 250] {
+            let x = dense(rows, k, 16.0);
+            for w in [&w, &wt] {
+                let wc = crate::kernels::flex_buf::contiguous(w.clone());
+                let (xv, wv) = (values(&x), values(&wc));
+                let want: Vec<f32> = (0..rows * n)
+                    .map(|i| {
+                        let (r, c) = (i / n, i % n);
+                        (0..k)
+                            .map(|j| f64::from(xv[r * k + j]) * f64::from(wv[j * n + c]))
+                            .sum::<f64>() as f32
+                    })
+                    .collect();
+                close(&matmul(x.clone(), w.clone()), &tensor(want, &[rows, n]));
+            }
+        }
+        assert_eq!(
+            gemm::get_lhs_packing_threshold_single_thread(),
+            LHS_PACKING_WIDTHS
+        );
+    }
+
     #[test]
     fn split_products_match_flex_matmul_at_two_and_three_threads() {
         for threads in [2, 3] {
