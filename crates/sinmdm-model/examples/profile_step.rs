@@ -5,7 +5,7 @@
 //! run inside the rayon pool, as `Trainer::step` does.
 //! `cargo run -p sinmdm-model --example profile_step [B F C W iters]`
 
-use burn::optim::{AdamWConfig, GradientsParams};
+use burn::optim::GradientsParams;
 use burn::prelude::*;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -48,7 +48,8 @@ fn main() {
         cfg.dilations = d.try_into().expect("DILATIONS needs three values");
     }
     let mut model = cfg.init(&dev).expect("valid config");
-    let mut optim = AdamWConfig::new().with_weight_decay(0.0).init();
+    // The trainer's optimizer (host-side, all tensors in parallel), not Burn's AdamW.
+    let mut optim = sinmdm_model::adamw::AdamW::reference();
     let schedule = Schedule::paper();
     let mut rng = ChaCha8Rng::seed_from_u64(0);
     let clip: Vec<f32> = (0..c * f).map(|i| (i as f32 * 0.01).sin()).collect();
@@ -94,7 +95,7 @@ fn main() {
             let grads = timed(&mut phases[3], || {
                 GradientsParams::from_grads(grads, &model)
             });
-            model = timed(&mut phases[4], || optim.step(1e-4, model.clone(), grads));
+            model = timed(&mut phases[4], || optim.step(1e-4, model.clone(), grads).0);
         }
     });
     let per = |v: f64| v / iters as f64;
