@@ -304,8 +304,10 @@ fn column_blocks(m: usize, n: usize, width: usize) -> Vec<[usize; 4]> {
 /// gradients of 256 or more columns) still pack as before. Measured on Zen 5 with 2 threads,
 /// alternating runs: a paper-width sampling step 0.91–0.99× the time (four sets, each the
 /// median ratio of 10 pairs; 0.94 in two), 300 frames at the fast preset's width 0.96×; training steps
-/// unchanged (paper 0.99×, fast preset 1.00×). At 64 the paper's weight gradients were left
-/// unpacked too, and its training step read 1.04×.
+/// unchanged (paper 0.99×, fast preset 1.00×; in one process, alternating the setting at every
+/// step, 0.9905 and 0.998). Larger values (64, 171, 256: the paper's 1,024-row blocks unpacked
+/// too) read 0.995–0.997 against 32 in one process, with a null of 1.002: neutral, so the
+/// smallest value that covers a sampling step is kept.
 const LHS_PACKING_WIDTHS: usize = 32;
 
 /// Sets [`LHS_PACKING_WIDTHS`] once for the process (the setting is the `gemm` crate's global;
