@@ -43,9 +43,9 @@ pub(crate) fn dense(layer: &Linear, x: Tensor<2>) -> Tensor<2> {
 /// The weight matrix `[in, out]` of a 1×1 `Conv1d` (for fusing several projections in one GEMM).
 /// A weight in [`inference_layout`](crate::kernels::conv_k3::inference_layout) (a sampling
 /// network's) already lies as this matrix, row-major, and is read in place: the `gemm` crate
-/// packs a weight whose output columns are not contiguous one element at a time, which was
-/// most of its packing in a sampling step. Any other weight is copied into it (a few hundred
-/// KiB a layer, against the product's rows).
+/// packs a weight whose output columns are not contiguous one element at a time, about a third
+/// of its packing in a sampling step. Any other weight (training) is copied into it, a few
+/// hundred KiB a layer per forward.
 pub(crate) fn conv1_matrix(conv: &Conv1d) -> Tensor<2> {
     let [cout, cin, _] = conv.weight.dims();
     conv.weight.val().permute([2, 1, 0]).reshape([cin, cout])

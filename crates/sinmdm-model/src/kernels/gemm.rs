@@ -300,8 +300,9 @@ fn column_blocks(m: usize, n: usize, width: usize) -> Vec<[usize; 4]> {
 /// it packs the weight at every call unless the product has at most this many micro-kernel
 /// widths of rows (8 by default: 48 rows with its x86 kernels, 6 columns wide). At 32 (192 rows) a
 /// sampling step's products (128 frames, every level) read the weight in place instead of
-/// repacking it each step, and a paper training step's products (1,024-row blocks, weight
-/// gradients of 256 or more columns) still pack as before. Measured on Zen 5 with 2 threads,
+/// repacking it each step, and a paper training step's large products (1,024-row blocks, weight
+/// gradients of 256 or more columns) still pack as before (only its 64-row timestep
+/// projections no longer do). Measured on Zen 5 with 2 threads,
 /// alternating runs: a paper-width sampling step 0.91–0.99× the time (four sets, each the
 /// median ratio of 10 pairs; 0.94 in two), 300 frames at the fast preset's width 0.96×; training steps
 /// unchanged (paper 0.99×, fast preset 1.00×; in one process, alternating the setting at every
@@ -439,8 +440,6 @@ mod tests {
         assert_eq!(values(&e), &[0.0; 12]);
     }
 
-    /// The split plans (row blocks, batched row blocks, a K split) at 2 and 3 threads, which
-    /// decide how many blocks and parts there are (one thread runs no K split).
     /// The weight of a product with few rows is read in place (no packing): still the product
     /// (against a plain triple loop in f64, as Flex's own matmul runs the same crate) at the
     /// rows either side of the threshold, the weight row-major and transposed.
@@ -471,6 +470,8 @@ mod tests {
         );
     }
 
+    /// The split plans (row blocks, batched row blocks, a K split) at 2 and 3 threads, which
+    /// decide how many blocks and parts there are (one thread runs no K split).
     #[test]
     fn split_products_match_flex_matmul_at_two_and_three_threads() {
         for threads in [2, 3] {

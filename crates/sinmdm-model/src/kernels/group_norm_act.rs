@@ -159,8 +159,9 @@ mod fast {
     // The loops below have an AVX-512 version besides the AVX2 one: on Zen 5 (`bench_ops`, four
     // alternating runs of two builds, the medians of each run's minimum) the forward ran 0.69×
     // and forward + backward 0.87× the AVX2 build's time, while ops left unchanged in the same
-    // runs read 0.91–0.96. The other kernels' loops measured no gain from it (window attention
-    // 1.23×, the Winograd transforms 1.12–1.17× in one such set), so they stay AVX2.
+    // runs read 0.91–0.96. The other kernels' loops measured no gain from it (in one such set with
+    // every kernel so built: window attention 1.23×, the Winograd convolutions 1.12–1.17×), so
+    // they stay AVX2.
 
     /// Per-group mean and 1/√(var + eps) of one sequence `xb [F, C]` (two-pass variance).
     #[multiversion(targets("x86_64+avx512f+avx512bw+avx512vl+avx2+fma", "x86_64+avx2+fma"))]
