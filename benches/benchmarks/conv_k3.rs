@@ -1,4 +1,4 @@
-//! The kernel-3 temporal convolution by each algorithm (im2col, Winograd F(4, 3)), forward
+//! The kernel-3 temporal convolution by each algorithm (im2col, Winograd F(4, 3) or F(6, 3)), forward
 //! alone and forward + backward, at the shapes that matter: the paper's training step
 //! (B = 64 × 128 frames, 256 → 256), the fast preset's (B = 11 × 96, 128 → 128, dilation 2) and
 //! one sampling sequence (128 frames, 256 → 256). `Algorithm::for_shape` picks between them.

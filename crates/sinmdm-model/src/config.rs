@@ -215,8 +215,9 @@ impl UNetConfig {
     }
 
     /// [`Self::train_step_flops`] as sinmdm's Flex path multiplies them: each kernel-3
-    /// convolution for which `Algorithm::for_shape` picks Winograd F(4, 3) at its dilation counts
-    /// `winograd_work` of its products (0.5 where 4·dilation divides the length), and each QnA
+    /// convolution for which `Algorithm::for_shape` picks Winograd at its dilation counts
+    /// `winograd_work` of its products (0.5 where F(4, 3)'s 4·dilation divides the length; from
+    /// 2,048 frames F(6, 3) where it multiplies less, 0.458 at 128 frames, d = 1), and each QnA
     /// layer projects onto its H key scores (`Wk·q̂`, C × H) instead of computing C keys per
     /// frame (C × C: the query is shared by all windows, `qna.rs`), in all three passes.
     pub fn train_step_flops_multiplied(&self, batch: usize, frames: usize) -> f64 {
@@ -231,7 +232,7 @@ impl UNetConfig {
                 }
                 // Forward, ∂x and ∂w, except the first convolution's ∂x (its input is data).
                 let passes = if i == 0 { 2.0 } else { 3.0 };
-                passes * 2.0 * rows * macs as f64 * (1.0 - winograd_work(frames, d))
+                passes * 2.0 * rows * macs as f64 * (1.0 - winograd_work(batch, frames, d))
             })
             .sum();
         let w = self.model_channels;
@@ -270,15 +271,16 @@ mod tests {
         assert!((fwd / 1e9 - 39.1832).abs() < 1e-3, "{fwd}");
         let train = p.train_step_flops(64, 128);
         assert!((train / 1e9 - 115.3601).abs() < 1e-3, "{train}");
-        // 115.36 − ½ · (3 · 2 · 8192 · 1,643,520 − 2 · 8192 · 133,632) (Winograd)
-        // − 3 layers · 3 passes · 2 · 8192 · (256² − 256 · 4) (QnA keys) = 76.0637 − 9.5127.
+        // 115.36 − (1 − 176/384) · (3 · 2 · 8192 · 1,643,520 − 2 · 8192 · 133,632) (Winograd
+        // F(6, 3): 22 tiles of 8 products for 128 frames) − 3 layers · 3 passes · 2 · 8192 ·
+        // (256² − 256 · 4) (QnA keys) = 72.7890 − 9.5127.
         let multiplied = p.train_step_flops_multiplied(64, 128);
-        assert!((multiplied / 1e9 - 66.5510).abs() < 1e-3, "{multiplied}");
-        // The fast preset's shape (B = 11 × 96 frames, width 128, dilations 2, 5, 10): its
-        // dilated convs do 0.5, 0.521 (25 tiles for 96 frames) and 0.625 (30 tiles) of their
-        // products; per row saved = 2·66,816·½ + 3·(3·49,152·½ + 49,152·(1 − 25/48)
-        // + 98,304·½ + 49,152·(1 − 5/8) + 66,816·½) = 661,632 multiply-adds; the QnA keys
-        // 3 · 3 · (128² − 128 · 2) = 145,152 more.
+        assert!((multiplied / 1e9 - 63.2763).abs() < 1e-3, "{multiplied}");
+        // The fast preset's shape (B = 11 × 96 frames, width 128, dilations 2, 5, 10: F(4, 3),
+        // under 2,048 frames): its dilated convs do 0.5, 0.521 (25 tiles for 96 frames) and
+        // 0.625 (30 tiles) of their products; per row saved = 2·66,816·½ + 3·(3·49,152·½
+        // + 49,152·(1 − 25/48) + 98,304·½ + 49,152·(1 − 5/8) + 66,816·½) = 661,632
+        // multiply-adds; the QnA keys 3 · 3 · (128² − 128 · 2) = 145,152 more.
         let fast = UNetConfig {
             dilations: [2, 5, 10],
             ..UNetConfig::paper(174).with_width(128)

@@ -16,8 +16,8 @@
 //! copied out (in parallel, once, and kept for ∂w) and the same single GEMMs run on it: one
 //! GEMM with K = 3·Cin instead of three with K = Cin and the adds between them.
 //!
-//! **Winograd F(4, 3)** (`kernels/winograd.rs`): the same products with half the multiplies, in
-//! all three passes, for the large shapes where the GEMMs dominate.
+//! **Winograd F(4, 3) or F(6, 3)** (`kernels/winograd.rs`): the same products with half (or four
+//! ninths of) the multiplies, in all three passes, for the large shapes where the GEMMs dominate.
 
 use burn::prelude::*;
 use burn::tensor::module::conv1d;
@@ -48,8 +48,9 @@ pub fn conv_k3_dilated(x: Tensor<3>, weight: Tensor<3>, bias: Tensor<1>, d: usiz
 pub enum Algorithm {
     /// im2col: one GEMM with K = 3·Cin over all B·F rows.
     Im2col,
-    /// Winograd F(4, 3) (`kernels/winograd.rs`): six GEMMs with K = Cin over a quarter of the
-    /// rows each (more where the dilation leaves tiles part empty, [`winograd_work`]), plus
+    /// Winograd F(4, 3) or F(6, 3), whichever multiplies less ([`winograd_tile`];
+    /// `kernels/winograd.rs`): six GEMMs with K = Cin over a quarter of the rows each, or eight
+    /// over a sixth (more where the dilation leaves tiles part empty, [`winograd_work`]), plus
     /// transforms that read and write the input and output once more.
     Winograd,
 }
@@ -64,7 +65,7 @@ impl Algorithm {
     /// sampling sequence (128 rows) its forward is 1.3× slower (six GEMMs of 32 rows). The
     /// 512 sits between the measured sizes.
     pub fn for_shape(batch: usize, frames: usize, d: usize) -> Self {
-        if batch * frames >= 512 && winograd_work(frames, d) <= 0.75 {
+        if batch * frames >= 512 && winograd_work(batch, frames, d) <= 0.75 {
             Self::Winograd
         } else {
             Self::Im2col
@@ -72,19 +73,48 @@ impl Algorithm {
     }
 }
 
-/// Winograd's tiles for one sequence of `frames` frames at dilation `d`: blocks of 4d frames
-/// hold d tiles each (one per residue of t mod d), a short last block one per frame it has.
-pub fn winograd_tiles(frames: usize, d: usize) -> usize {
-    let block = 4 * d;
+/// Winograd F(m, 3)'s tiles for one sequence of `frames` frames at dilation `d`: blocks of
+/// m·d frames hold d tiles each (one per residue of t mod d), a short last block one per frame
+/// it has (up to d).
+pub fn winograd_tiles(frames: usize, d: usize, m: usize) -> usize {
+    let block = m * d;
     let full = frames / block;
     full * d + d.min(frames % block)
 }
 
-/// Winograd's multiplies over im2col's for one sequence: `6·tiles / (3·frames)`, 0.5 when 4d
-/// divides the length, more when the last block's tiles are part empty (0.625 at 96 frames with
-/// d = 10), above 1 for a clip shorter than 2d.
-pub fn winograd_work(frames: usize, d: usize) -> f64 {
-    2.0 * winograd_tiles(frames, d) as f64 / frames.max(1) as f64
+/// F(m, 3)'s multiplies over im2col's for one sequence: `(m + 2)·tiles / (3·frames)`.
+fn work_of(frames: usize, d: usize, m: usize) -> f64 {
+    ((m + 2) * winograd_tiles(frames, d, m)) as f64 / (3 * frames.max(1)) as f64
+}
+
+/// From this many frames (B·F) a Winograd convolution runs fused on a CPU with AVX2 and FMA
+/// (`winograd::convolve_fused`), and only there may it take F(6, 3) ([`winograd_tile`]).
+pub(crate) const WINOGRAD_FUSED_FROM_FRAMES: usize = 2048;
+
+/// The outputs per tile of the Winograd variant for `batch` sequences of `frames` frames at
+/// dilation `d`: 6 (F(6, 3), 8 products per 6 outputs) from [`WINOGRAD_FUSED_FROM_FRAMES`]
+/// frames where it multiplies less, otherwise 4 (F(4, 3), 6 per 4; its rounding is a little
+/// smaller). At the paper's 64 × 128 frames, d = 1, F(6, 3)'s 22 tiles a sequence (the last
+/// holds 2 frames) do 0.458 of im2col's multiplies against F(4, 3)'s 0.5, and its training
+/// step took 0.984–0.989× F(4, 3)'s (`profile_step` alternating the two every step, 29 pairs).
+/// Below the threshold the whole-batch passes' smaller GEMMs lose it: at the fast preset's
+/// 11 × 96 frames (d = 2, 5, 10) F(6, 3) where it multiplies less took 1.043× (299 pairs). The
+/// choice depends on the shape alone, not on the CPU.
+pub fn winograd_tile(batch: usize, frames: usize, d: usize) -> usize {
+    let large = batch * frames >= WINOGRAD_FUSED_FROM_FRAMES;
+    if large && work_of(frames, d, 6) < work_of(frames, d, 4) {
+        6
+    } else {
+        4
+    }
+}
+
+/// Winograd's multiplies over im2col's for one sequence, by the variant [`winograd_tile`]
+/// picks: 0.5 where F(4, 3)'s 4d divides the length, 4/9 where F(6, 3)'s 6d does, more when the
+/// last block's tiles are part empty (0.625 at 96 frames with d = 10 on F(4, 3)), above 1 for a
+/// clip shorter than 2d.
+pub fn winograd_work(batch: usize, frames: usize, d: usize) -> f64 {
+    work_of(frames, d, winograd_tile(batch, frames, d))
 }
 
 /// [`conv_k3_dilated`] by the given algorithm (the choice changes rounding, not the result).
@@ -388,11 +418,7 @@ mod fast {
 
     impl Dims {
         fn tiling(&self) -> Tiling {
-            Tiling {
-                b: self.b,
-                f: self.f,
-                d: self.d,
-            }
+            Tiling::new(self.b, self.f, self.d)
         }
     }
 
@@ -617,9 +643,10 @@ mod tests {
         }
     }
 
-    /// Lengths that leave a Winograd block short (37 = 9 tiles and a frame), a dilation longer
-    /// than the clip (every tile holds one frame), one frame, and the paper's width (F(4, 3)'s
-    /// rounding grows with the sum's length: here about 2.4e-6 of the largest output).
+    /// Lengths that leave a Winograd block short (37 = 9 F(4, 3) tiles and a frame; 130 frames
+    /// of F(6, 3), 21 tiles and one of 4 frames), a dilation longer than the clip (every tile holds one frame), one frame, and the
+    /// paper's width on both variants (2 × 128 frames: F(4, 3), 16 × 128: F(6, 3); the rounding
+    /// grows with the sum's length: about 2.4e-6 and 4e-6 of the largest output).
     #[test]
     fn winograd_handles_short_blocks_long_dilations_and_wide_layers() {
         for shape in [
@@ -628,10 +655,13 @@ mod tests {
             [1, 1, 4, 4, 1],
             [3, 23, 16, 8, 5],
             [2, 128, 256, 256, 4],
+            // The paper's width on F(6, 3), fused (2,048 frames).
+            [16, 128, 256, 256, 1],
             // 76 tiles: two transform tasks of 64 tiles, the second short.
             [2, 150, 8, 8, 1],
-            // From 512 tiles the fused path (`winograd::convolve_fused`): 528 tiles (a one-frame
-            // last block per sequence), and 600 at d = 5 (part-empty last blocks).
+            // From 2,048 frames the fused path (`winograd::convolve_fused`): F(6, 3) at 130
+            // frames (a 4-frame last block per sequence), and F(4, 3) at d = 5 (part-empty last
+            // blocks).
             [16, 130, 9, 20, 1],
             [24, 96, 7, 18, 5],
         ] {
@@ -694,14 +724,32 @@ mod tests {
 
     #[test]
     fn winograd_work_counts_part_empty_tiles() {
-        assert_eq!(winograd_tiles(128, 1), 32);
-        assert_eq!(winograd_tiles(37, 1), 10);
-        assert_eq!(winograd_tiles(96, 10), 30);
-        assert_eq!(winograd_tiles(7, 10), 7);
-        assert_eq!(winograd_work(128, 1), 0.5);
-        assert_eq!(winograd_work(96, 10), 0.625);
-        assert_eq!(winograd_work(128, 20), 0.625);
-        assert!(winograd_work(30, 20) > 1.0);
+        assert_eq!(winograd_tiles(128, 1, 4), 32);
+        assert_eq!(winograd_tiles(128, 1, 6), 22);
+        assert_eq!(winograd_tiles(37, 1, 4), 10);
+        assert_eq!(winograd_tiles(96, 10, 4), 30);
+        assert_eq!(winograd_tiles(96, 10, 6), 20);
+        assert_eq!(winograd_tiles(7, 10, 4), 7);
+        assert_eq!(winograd_tiles(96, 5, 6), 20);
+        // From 2,048 frames F(6, 3) where it multiplies less, F(4, 3) where it does not (ties
+        // included); below, F(4, 3).
+        assert_eq!(winograd_tile(64, 128, 1), 6);
+        assert_eq!(winograd_tile(16, 128, 1), 6);
+        assert_eq!(winograd_tile(15, 128, 1), 4);
+        assert_eq!(winograd_tile(32, 96, 2), 6);
+        assert_eq!(winograd_tile(11, 96, 2), 4);
+        assert_eq!(winograd_tile(32, 96, 5), 4);
+        assert_eq!(winograd_tile(32, 128, 4), 4);
+        assert_eq!(winograd_tile(32, 96, 3), 4);
+        assert_eq!(winograd_work(64, 128, 1), 176.0 / 384.0);
+        assert_eq!(winograd_work(8, 128, 1), 0.5);
+        assert_eq!(winograd_work(32, 96, 2), 4.0 / 9.0);
+        assert_eq!(winograd_work(32, 96, 5), 150.0 / 288.0);
+        assert_eq!(winograd_work(32, 96, 10), 160.0 / 288.0);
+        assert_eq!(winograd_work(11, 96, 10), 0.625);
+        assert_eq!(winograd_work(32, 128, 4), 0.5);
+        assert_eq!(winograd_work(32, 128, 20), 224.0 / 384.0);
+        assert!(winograd_work(64, 30, 20) > 1.0);
     }
 
     #[test]
