@@ -92,7 +92,7 @@ PY
   echo
   echo "A training step is matrix products: \`train GFLOP\` counts them as PyTorch runs them (UNetConfig::train_step_flops,"
   echo "2 FLOPs per multiply-add; elementwise work not counted); \`multiplied\` is what sinmdm's CPU path multiplies,"
-  echo "its kernel-3 convolutions in Winograd F(4, 3) from 512 rows (about half their products) and its QnA key"
+  echo "its kernel-3 convolutions in Winograd from 512 rows (F(4, 3): half their products; from 2,048 rows F(6, 3) where it multiplies less: 0.458 at 128 frames) and its QnA key"
   echo "projections folded into the query (C × H instead of C × C per frame; UNetConfig::train_step_flops_multiplied)."
   echo "\`GEMM\` is one large f32 product of the step's dominant shape ([B·F, 3·W] × [3·W, W], a k=3 convolution as"
   echo "a GEMM) in each library, same threads, same run (bench/torch_gemm.py for PyTorch; for sinmdm the fused linear op,"
