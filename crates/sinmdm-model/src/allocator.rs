@@ -18,7 +18,8 @@
 
 /// The largest block glibc may serve from its heap rather than `mmap` (its maximum on 64-bit:
 /// half of `HEAP_MAX_SIZE`). The paper shape's largest tensor, the Winograd planes of the
-/// 512-channel convolution (2,048 tiles × 6 × 512 f32), is 24 MiB.
+/// 512-channel convolution (1,408 F(6, 3) tiles × 8 × 512 f32), is 22 MiB (F(4, 3)'s
+/// 2,048 × 6 × 512: 24 MiB).
 #[cfg(all(target_os = "linux", target_env = "gnu"))]
 const MMAP_THRESHOLD: i32 = 32 << 20;
 

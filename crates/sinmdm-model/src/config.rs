@@ -186,7 +186,8 @@ impl UNetConfig {
     }
 
     /// The part of [`Self::forward_macs_per_frame`] in kernel-3 convolutions: the products that
-    /// Winograd F(4, 3) does with about half the multiplies (`kernels::conv_k3::Algorithm`).
+    /// Winograd does with about half (F(4, 3)) or four ninths (F(6, 3)) of the multiplies
+    /// (`kernels::conv_k3::Algorithm`).
     pub fn k3_conv_macs_per_frame(&self) -> usize {
         self.k3_convs().iter().map(|(macs, _)| macs).sum()
     }

@@ -88,7 +88,8 @@ fn work_of(frames: usize, d: usize, m: usize) -> f64 {
 }
 
 /// From this many frames (B·F) a Winograd convolution runs fused on a CPU with AVX2 and FMA
-/// (`winograd::convolve_fused`), and only there may it take F(6, 3) ([`winograd_tile`]).
+/// (`winograd::convolve_fused`), and may take F(6, 3) ([`winograd_tile`]: by the shape alone, so
+/// a CPU without AVX2 runs such a shape's F(6, 3) unfused, a case not measured).
 pub(crate) const WINOGRAD_FUSED_FROM_FRAMES: usize = 2048;
 
 /// The outputs per tile of the Winograd variant for `batch` sequences of `frames` frames at
@@ -96,7 +97,8 @@ pub(crate) const WINOGRAD_FUSED_FROM_FRAMES: usize = 2048;
 /// frames where it multiplies less, otherwise 4 (F(4, 3), 6 per 4; its rounding is a little
 /// smaller). At the paper's 64 × 128 frames, d = 1, F(6, 3)'s 22 tiles a sequence (the last
 /// holds 2 frames) do 0.458 of im2col's multiplies against F(4, 3)'s 0.5, and its training
-/// step took 0.984–0.989× F(4, 3)'s (`profile_step` alternating the two every step, 29 pairs).
+/// step took 0.988–0.991× F(4, 3)'s (`profile_step` alternating the two every step, runs of 24
+/// tiles, 29 and 39 pairs).
 /// Below the threshold the whole-batch passes' smaller GEMMs lose it: at the fast preset's
 /// 11 × 96 frames (d = 2, 5, 10) F(6, 3) where it multiplies less took 1.043× (299 pairs). The
 /// choice depends on the shape alone, not on the CPU.
@@ -249,7 +251,8 @@ mod fast {
     #[derive(Clone, Debug)]
     struct WinogradSaved {
         dims: Dims,
-        /// The input's transform `[6, T, Cin]` (for ∂w; empty where no backward follows).
+        /// The input's transform `[m + 2, T, Cin]` of the tiling's variant F(m, 3) (for ∂w;
+        /// empty where no backward follows).
         v: FlexTensor,
         /// The weight `[Cout, Cin, 3]` (for ∂x).
         w: FlexTensor,
@@ -644,9 +647,10 @@ mod tests {
     }
 
     /// Lengths that leave a Winograd block short (37 = 9 F(4, 3) tiles and a frame; 130 frames
-    /// of F(6, 3), 21 tiles and one of 4 frames), a dilation longer than the clip (every tile holds one frame), one frame, and the
-    /// paper's width on both variants (2 × 128 frames: F(4, 3), 16 × 128: F(6, 3); the rounding
-    /// grows with the sum's length: about 2.4e-6 and 4e-6 of the largest output).
+    /// of F(6, 3), 21 tiles and one of 4 frames), a dilation longer than the clip (every tile
+    /// holds one frame), one frame, and the paper's width on both variants (2 × 128 frames:
+    /// F(4, 3), 16 × 128: F(6, 3); the rounding grows with the sum's length: about 2.4e-6 and
+    /// 4e-6 of the largest output).
     #[test]
     fn winograd_handles_short_blocks_long_dilations_and_wide_layers() {
         for shape in [
@@ -657,6 +661,10 @@ mod tests {
             [2, 128, 256, 256, 4],
             // The paper's width on F(6, 3), fused (2,048 frames).
             [16, 128, 256, 256, 1],
+            // F(6, 3) with a 5-frame last tile (131 frames), and at d = 10 (3,072 frames: blocks
+            // of 60 frames, the last of 36 with part-empty tiles).
+            [16, 131, 9, 20, 1],
+            [32, 96, 7, 9, 10],
             // 76 tiles: two transform tasks of 64 tiles, the second short.
             [2, 150, 8, 8, 1],
             // From 2,048 frames the fused path (`winograd::convolve_fused`): F(6, 3) at 130
@@ -678,7 +686,8 @@ mod tests {
             (Device::flex(), [2, 9, 6, 5, 1]),
             (Device::flex(), [1, 16, 8, 5, 3]),
             (Device::flex().autodiff(), [2, 9, 6, 5, 1]),
-            // 528 tiles: Winograd's fused path reads the k-major weight through its strides.
+            // 2,080 frames: Winograd's fused path (F(6, 3)) reads the k-major weight through its
+            // strides.
             (Device::flex(), [16, 130, 9, 20, 1]),
         ] {
             let [b, f, cin, cout, d] = shape;

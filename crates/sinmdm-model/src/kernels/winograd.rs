@@ -311,8 +311,8 @@ fn input_tile6(x: [&[f32]; 8], out: [&mut [MaybeUninit<f32>]; 8]) {
 /// parallel, from `src [B, F, C]`: `fill` gets a reader of the tile's sequence (`row(Some(t))`
 /// is frame t, zeros past the clip or for `None`), the tile's first output frame `t0` and the
 /// tile's row of each plane to write. Planes rather than a `[T, N, C]` buffer: the GEMMs then
-/// read contiguous matrices (the six products of a paper training step, one per task, at
-/// 143–147 against 133–135 GFLOP/s in isolation; the step 0.97×).
+/// read contiguous matrices (measured on F(4, 3): the six products of a paper training step, one
+/// per task, at 143–147 against 133–135 GFLOP/s in isolation; the step 0.97×).
 #[allow(unsafe_code)] // The buffer's slots are all written: see the SAFETY note.
 fn per_tile<const N: usize, F>(src: &[f32], tiling: Tiling, c: usize, fill: F) -> FlexTensor
 where
@@ -575,7 +575,7 @@ fn gradient_tile6(g: [&[f32]; 6], out: [&mut [MaybeUninit<f32>]; 8]) {
     }
 }
 
-/// A convolution's output `[B, F, Cout]` and, if asked for, its input transform `V [6, T, Cin]`
+/// A convolution's output `[B, F, Cout]` and, if asked for, its input transform `V [N, T, Cin]`
 /// (kept for ∂w).
 pub(crate) struct Convolved {
     pub(crate) y: Vec<f32>,
@@ -643,6 +643,10 @@ fn convolve_unfused<const M: usize, const N: usize>(
     keep_v: bool,
     variant: &Variant<M, N>,
 ) -> Convolved {
+    assert_eq!(
+        tiling.m, M,
+        "convolve_unfused: the tiling of another variant"
+    );
     let v = input_transform(x, tiling, cin, variant);
     // The N GEMMs `M_l = V_l U_l`, `[N, T, Cout]` (`matmul` returns it contiguous).
     let m = matmul(v.clone(), u);
@@ -658,9 +662,10 @@ fn convolve_unfused<const M: usize, const N: usize>(
 }
 
 /// From this many frames (B·F) a convolution runs fused
-/// (`conv_k3::WINOGRAD_FUSED_FROM_FRAMES`, where F(6, 3) may be picked too). Below, the fixed
-/// costs of the fused path (the packed weight planes, the runs' uneven split between the threads) outweigh what it
-/// saves. Measured on F(4, 3) (`conv_k3` forward and backward in a loop, medians of 30–300): at
+/// (`conv_k3::WINOGRAD_FUSED_FROM_FRAMES`, where F(6, 3) may be picked too; it was 512 F(4, 3)
+/// tiles, the same at d = 1 and 128 frames, a little earlier at large dilations, whose part-empty
+/// tiles count more). Below, the fixed costs of the fused path (the packed weight planes, the
+/// runs' uneven split between the threads) outweigh what it saves. Measured on F(4, 3) (`conv_k3` forward and backward in a loop, medians of 30–300): at
 /// 8 × 128 frames of width 256 a convolution's forward and ∂x took 1.12× the unfused time, at
 /// the fast preset's 11 × 96 frames of width 128 (d = 2) 1.05×; at 16 × 128 frames (width 256)
 /// 0.96×, at 32 × 96 (width 128) 0.95×, at the paper's 64 × 128 0.88×.
@@ -973,10 +978,9 @@ fn weight_gradient_as<const M: usize, const N: usize>(
     tiling: Tiling,
     [cin, cout]: [usize; 2],
 ) -> Vec<f32> {
-    assert_eq!(
-        v.layout().shape()[0],
-        N,
-        "weight_gradient: V of another variant"
+    assert!(
+        v.layout().shape()[0] == N && tiling.m == M,
+        "weight_gradient: V or tiling of another variant"
     );
     let tiles = tiling.tiles();
     let gm = output_gradient_transform(gy, tiling, cout, variant);
@@ -1043,44 +1047,47 @@ mod tests {
     }
 
     /// The three transforms of a variant compose to the 3-tap filter on one tile:
-    /// `Aᵀ[(G g) ⊙ (Bᵀ x)] = [Σ_k g_k x_{i+k}]_i`, with one channel in and out.
+    /// `Aᵀ[(G g) ⊙ (Bᵀ x)] = [Σ_k g_k x_{i+k}]_i`, with one channel in and out, for a clip of
+    /// 1..=M frames (one tile, part empty below M: the output transform's partial path).
     fn check_one_tile<const M: usize, const N: usize>(variant: &Variant<M, N>) {
-        let frames: Vec<f32> = (0..M)
-            .map(|i| [-1.2f32, 2.0, 0.7, -0.4][i % 4] + i as f32 * 0.3)
-            .collect();
         let taps = [0.5f32, -0.25, 1.5];
-        // M frames are one tile, whose N inputs are frames −1..=M: the ends are padding.
-        let tiling = Tiling {
-            b: 1,
-            f: M,
-            d: 1,
-            m: M,
-        };
-        assert_eq!(tiling.tiles(), 1);
-        let v = input_transform(&frames, tiling, 1, variant);
-        let u = weight_transform(&tensor(taps.to_vec(), &[1, 1, 3]), &variant.g);
-        let m = matmul(v.clone(), u);
-        let y = output_transform(values(&m), tiling, 1, Some(&[0.125]), variant);
-        let mut padded = vec![0.0f32];
-        padded.extend(&frames);
-        padded.push(0.0);
-        assert_eq!(y.len(), M);
-        for (i, got) in y.iter().enumerate() {
-            let want: f32 = 0.125 + (0..3).map(|k| taps[k] * padded[i + k]).sum::<f32>();
-            assert!(
-                (got - want).abs() < 4e-6,
-                "F({M}, 3) output {i}: {got} vs {want}"
-            );
-        }
-        // ∂w of the same tile: `Σ_i ∂y_i x_{i+k}` for tap k.
-        let gy: Vec<f32> = (0..M).map(|i| 0.25 - 0.1 * i as f32).collect();
-        let gw = weight_gradient_as(variant, &v, &gy, tiling, [1, 1]);
-        for (k, got) in gw.iter().enumerate() {
-            let want: f32 = (0..M).map(|i| gy[i] * padded[i + k]).sum();
-            assert!(
-                (got - want).abs() < 4e-6,
-                "F({M}, 3) dw tap {k}: {got} vs {want}"
-            );
+        for f in 1..=M {
+            let frames: Vec<f32> = (0..f)
+                .map(|i| [-1.2f32, 2.0, 0.7, -0.4][i % 4] + i as f32 * 0.3)
+                .collect();
+            // The tile's N inputs are frames −1..=M: the ends (and frames past f) are padding.
+            let tiling = Tiling {
+                b: 1,
+                f,
+                d: 1,
+                m: M,
+            };
+            assert_eq!(tiling.tiles(), 1);
+            let v = input_transform(&frames, tiling, 1, variant);
+            let u = weight_transform(&tensor(taps.to_vec(), &[1, 1, 3]), &variant.g);
+            let m = matmul(v.clone(), u);
+            let y = output_transform(values(&m), tiling, 1, Some(&[0.125]), variant);
+            let mut padded = vec![0.0f32];
+            padded.extend(&frames);
+            padded.push(0.0);
+            assert_eq!(y.len(), f);
+            for (i, got) in y.iter().enumerate() {
+                let want: f32 = 0.125 + (0..3).map(|k| taps[k] * padded[i + k]).sum::<f32>();
+                assert!(
+                    (got - want).abs() < 4e-6,
+                    "F({M}, 3), {f} frames, output {i}: {got} vs {want}"
+                );
+            }
+            // ∂w of the same tile: `Σ_i ∂y_i x_{i+k}` for tap k.
+            let gy: Vec<f32> = (0..f).map(|i| 0.25 - 0.1 * i as f32).collect();
+            let gw = weight_gradient_as(variant, &v, &gy, tiling, [1, 1]);
+            for (k, got) in gw.iter().enumerate() {
+                let want: f32 = (0..f).map(|i| gy[i] * padded[i + k]).sum();
+                assert!(
+                    (got - want).abs() < 4e-6,
+                    "F({M}, 3), {f} frames, dw tap {k}: {got} vs {want}"
+                );
+            }
         }
     }
 
