@@ -13,8 +13,8 @@
 //! and at the CPU preset's sizes (72 tensors, 1.4 M floats, none above Flex's 256k-element
 //! threshold for parallel element-wise ops) each runs on one thread and allocates: 7.7 ms of an
 //! 84 ms step. Here every parameter and gradient is read once, all tensors are updated in
-//! parallel, and the new values are handed on (the weight average uses them instead of reading
-//! the network again). On a GPU device this is a device → host → device copy of every parameter
+//! parallel, and the trainer's weight average is blended in the same task as each tensor's
+//! update ([`AdamW::step_averaged`]), instead of a second pass over a copy of the new values. On a GPU device this is a device → host → device copy of every parameter
 //! each step (as the weight average already is): there, Burn's on-device optimizer would be the
 //! better design.
 //!
@@ -113,12 +113,35 @@ impl AdamW {
 
     /// One step at learning rate `lr`: returns the updated network and every parameter's new
     /// values in visit order (for [`crate::ema::Ema::update_with`]).
-    pub fn step(
+    pub fn step(&mut self, lr: f64, model: UNet, grads: GradientsParams) -> (UNet, Vec<Vec<f32>>) {
+        let (model, values) = self.step_inner(lr, model, grads, None, true);
+        (model, values.unwrap_or_default())
+    }
+
+    /// [`AdamW::step`] that also blends each tensor into a weight average (`average`: its
+    /// tensors in visit order and the decay, from `Ema::blend_targets`) in the same parallel
+    /// task, right after updating it, and hands no values back: the same average as
+    /// `Ema::update_with` on the values [`AdamW::step`] returns, without their copy and a
+    /// second pass over them.
+    pub(crate) fn step_averaged(
+        &mut self,
+        lr: f64,
+        model: UNet,
+        grads: GradientsParams,
+        average: Option<(&mut [Vec<f32>], f32)>,
+    ) -> UNet {
+        self.step_inner(lr, model, grads, average, false).0
+    }
+
+    /// The step; the new values are returned (copied) when `keep_values`.
+    fn step_inner(
         &mut self,
         lr: f64,
         model: UNet,
         mut grads: GradientsParams,
-    ) -> (UNet, Vec<Vec<f32>>) {
+        average: Option<(&mut [Vec<f32>], f32)>,
+        keep_values: bool,
+    ) -> (UNet, Option<Vec<Vec<f32>>>) {
         let mut c = Collect {
             grads: &mut grads,
             values: Vec::new(),
@@ -133,24 +156,48 @@ impl AdamW {
             .unzip();
         self.states.resize_with(values.len(), State::default);
         let hyper = (self.beta_1, self.beta_2, self.epsilon, self.weight_decay);
+        // Each tensor's place in the average (none past its end, or without one).
+        let n = values.len();
+        let (targets, decay): (Vec<Option<&mut Vec<f32>>>, f32) = match average {
+            Some((avg, d)) => (
+                avg.iter_mut()
+                    .map(Some)
+                    .chain(std::iter::repeat_with(|| None))
+                    .take(n)
+                    .collect(),
+                d,
+            ),
+            None => ((0..n).map(|_| None).collect(), 0.0),
+        };
         // Which tensors were updated (had a gradient of their own size): only those are written.
         let done: Vec<bool> = values
             .par_iter_mut()
             .zip(&gradients)
             .zip(&mut self.states)
-            .map(|((p, g), state)| match g.as_deref() {
-                Some(g) if g.len() == p.len() && !p.is_empty() => {
-                    update(p, g, state, lr, hyper);
-                    true
+            .zip(targets)
+            .map(|(((p, g), state), target)| {
+                let updated = match g.as_deref() {
+                    Some(g) if g.len() == p.len() && !p.is_empty() => {
+                        update(p, g, state, lr, hyper);
+                        true
+                    }
+                    _ => false,
+                };
+                if let Some(avg) = target {
+                    crate::ema::blend_matching(avg, p, decay);
                 }
-                _ => false,
+                updated
             })
             .collect();
-        let updated: Vec<(Vec<f32>, bool)> = values.par_iter().cloned().zip(done).collect();
+        let (updated, kept): (Vec<(Vec<f32>, bool)>, _) = if keep_values {
+            (values.par_iter().cloned().zip(done).collect(), Some(values))
+        } else {
+            (values.into_iter().zip(done).collect(), None)
+        };
         let model = model.map(&mut Assign {
             updated: updated.into_iter(),
         });
-        (model, values)
+        (model, kept)
     }
 
     /// The state as one little-endian blob: magic, tensor count, then per tensor its step count,
@@ -288,6 +335,7 @@ impl Reader<'_> {
 mod tests {
     use super::*;
     use crate::config::UNetConfig;
+    use crate::ema::Ema;
     use burn::optim::AdamWConfig;
 
     /// A fixed input (no RNG: the backend's is process-global and other tests draw from it).
@@ -359,5 +407,39 @@ mod tests {
         assert!(e.to_string().contains("truncated"), "{e}");
         let e = AdamW::reference().with_state(b"burn record").unwrap_err();
         assert!(e.to_string().contains("older sinmdm"), "{e}");
+    }
+
+    /// The average blended inside the update is the one `Ema::update_with` makes from the
+    /// values `step` returns, bit for bit, and so are the network and the optimizer state.
+    #[test]
+    fn the_average_blended_in_the_update_is_the_separate_passs() {
+        let dev = Device::flex().autodiff();
+        let mut cfg = UNetConfig::paper(6).with_width(32);
+        cfg.dropout = 0.0;
+        let start = cfg.init(&dev).unwrap();
+        let (mut a, mut b) = (start.clone(), start.clone());
+        let (mut opt_a, mut opt_b) = (AdamW::reference(), AdamW::reference());
+        let (mut ema_a, mut ema_b) = (Ema::new(0.999, &start), Ema::new(0.999, &start));
+        for step in 1..=3 {
+            let g = GradientsParams::from_grads(loss(&a, &dev).backward(), &a);
+            let (model, values) = opt_a.step(1e-3, a, g);
+            ema_a.update_with(&values, step);
+            a = model;
+            let g = GradientsParams::from_grads(loss(&b, &dev).backward(), &b);
+            b = opt_b.step_averaged(1e-3, b, g, Some(ema_b.blend_targets(step)));
+        }
+        assert_eq!(params(&a), params(&b));
+        assert_eq!(opt_a, opt_b);
+        let dev_plain = Device::flex();
+        let (avg_a, avg_b) = (
+            params(&ema_a.apply(a.valid().to_device(&dev_plain))),
+            params(&ema_b.apply(b.valid().to_device(&dev_plain))),
+        );
+        assert_eq!(avg_a, avg_b);
+        assert_ne!(
+            avg_a,
+            params(&a.valid()),
+            "the average moved with the weights"
+        );
     }
 }

@@ -69,8 +69,16 @@ impl Ema {
         self.values
             .par_iter_mut()
             .zip(weights)
-            .filter(|(avg, cur)| avg.len() == cur.len())
-            .for_each(|(avg, cur)| blend(avg, cur, d));
+            .for_each(|(avg, cur)| blend_matching(avg, cur, d));
+    }
+
+    /// The average's tensors (visit order) and the decay after optimizer step `step`, for an
+    /// optimizer that blends each tensor as soon as it has updated it
+    /// ([`crate::adamw::AdamW::step_averaged`]: the same result as [`Ema::update_with`] on its
+    /// new values, without a second pass over them).
+    pub(crate) fn blend_targets(&mut self, step: usize) -> (&mut [Vec<f32>], f32) {
+        let d = self.decay_at(step) as f32;
+        (&mut self.values, d)
     }
 
     /// `model` with its weights replaced by the average.
@@ -127,6 +135,13 @@ impl Ema {
 
 /// `avg ← d·avg + (1 − d)·cur`, vectorised for the CPU it runs on (the same result on any).
 #[multiversion::multiversion(targets("x86_64+avx2+fma"))]
+/// [`blend`] where the sizes match; a tensor whose size does not match is left alone.
+pub(crate) fn blend_matching(avg: &mut [f32], cur: &[f32], d: f32) {
+    if avg.len() == cur.len() {
+        blend(avg, cur, d);
+    }
+}
+
 fn blend(avg: &mut [f32], cur: &[f32], d: f32) {
     for (a, &p) in avg.iter_mut().zip(cur) {
         *a = d * *a + (1.0 - d) * p;

@@ -546,12 +546,16 @@ impl Trainer {
         }
         let grads = GradientsParams::from_grads(loss.backward(), &self.model);
         let lr = self.config.lr_at(self.step);
-        let (model, values) = self.optim.step(lr, self.model.clone(), grads);
-        self.model = model;
+        // The weight average blended tensor by tensor inside the optimizer's update (the
+        // decay of the step this completes).
+        let average = self
+            .ema
+            .as_mut()
+            .map(|ema| ema.blend_targets(self.step + 1));
+        self.model = self
+            .optim
+            .step_averaged(lr, self.model.clone(), grads, average);
         self.step += 1;
-        if let Some(ema) = &mut self.ema {
-            ema.update_with(&values, self.step);
-        }
         Ok(value)
     }
 
