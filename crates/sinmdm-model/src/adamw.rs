@@ -14,8 +14,8 @@
 //! threshold for parallel element-wise ops) each runs on one thread and allocates: 7.7 ms of an
 //! 84 ms step. Here every parameter and gradient is read once, all tensors are updated in
 //! parallel, and the trainer's weight average is blended in the same task as each tensor's
-//! update ([`AdamW::step_averaged`]), instead of a second pass over a copy of the new values. On a GPU device this is a device → host → device copy of every parameter
-//! each step (as the weight average already is): there, Burn's on-device optimizer would be the
+//! update ([`AdamW::step_averaged`]), instead of a second pass over a copy of the new values.
+//! On a GPU device this is a device → host → device copy of every parameter each step (as the weight average already is): there, Burn's on-device optimizer would be the
 //! better design.
 //!
 //! The state serialises to one little-endian blob for checkpoints ([`AdamW::to_bytes`]).
@@ -412,7 +412,7 @@ mod tests {
     /// The average blended inside the update is the one `Ema::update_with` makes from the
     /// values `step` returns, bit for bit, and so are the network and the optimizer state.
     #[test]
-    fn the_average_blended_in_the_update_is_the_separate_passs() {
+    fn the_average_blended_in_the_update_is_the_separate_passes() {
         let dev = Device::flex().autodiff();
         let mut cfg = UNetConfig::paper(6).with_width(32);
         cfg.dropout = 0.0;

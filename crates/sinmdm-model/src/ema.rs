@@ -133,8 +133,6 @@ impl Ema {
     }
 }
 
-/// `avg ← d·avg + (1 − d)·cur`, vectorised for the CPU it runs on (the same result on any).
-#[multiversion::multiversion(targets("x86_64+avx2+fma"))]
 /// [`blend`] where the sizes match; a tensor whose size does not match is left alone.
 pub(crate) fn blend_matching(avg: &mut [f32], cur: &[f32], d: f32) {
     if avg.len() == cur.len() {
@@ -142,6 +140,8 @@ pub(crate) fn blend_matching(avg: &mut [f32], cur: &[f32], d: f32) {
     }
 }
 
+/// `avg ← d·avg + (1 − d)·cur`, vectorised for the CPU it runs on (the same result on any).
+#[multiversion::multiversion(targets("x86_64+avx2+fma"))]
 fn blend(avg: &mut [f32], cur: &[f32], d: f32) {
     for (a, &p) in avg.iter_mut().zip(cur) {
         *a = d * *a + (1.0 - d) * p;

@@ -251,6 +251,8 @@ mod fast {
     #[derive(Clone, Debug)]
     struct WinogradSaved {
         dims: Dims,
+        /// The forward's tiling, whose variant the backward's ∂x and ∂w must use too.
+        tiling: Tiling,
         /// The input's transform `[m + 2, T, Cin]` of the tiling's variant F(m, 3) (for ∂w;
         /// empty where no backward follows).
         v: FlexTensor,
@@ -293,21 +295,25 @@ mod fast {
         dims: Dims,
         keep: bool,
     ) -> Forward {
-        let Dims {
-            b, f, cin, cout, ..
-        } = dims;
+        let Dims { b, f, cin, cout, d } = dims;
+        let tiling = Tiling::new(b, f, d);
         let out = winograd::convolve(
             values(&x),
             &w,
             false,
             Some(values(&bias)),
-            dims.tiling(),
+            tiling,
             [cin, cout],
             keep,
         );
         Forward {
             y: tensor(out.y, &[b, f, cout]),
-            saved: Saved::Winograd(WinogradSaved { dims, v: out.v, w }),
+            saved: Saved::Winograd(WinogradSaved {
+                dims,
+                tiling,
+                v: out.v,
+                w,
+            }),
         }
     }
 
@@ -419,12 +425,6 @@ mod fast {
         out
     }
 
-    impl Dims {
-        fn tiling(&self) -> Tiling {
-            Tiling::new(self.b, self.f, self.d)
-        }
-    }
-
     fn dims3(t: &FlexTensor) -> [usize; 3] {
         let s = t.layout().shape();
         [s[0], s[1], s[2]]
@@ -466,7 +466,7 @@ mod fast {
         let Dims {
             b, f, cin, cout, ..
         } = saved.dims;
-        let tiling = saved.dims.tiling();
+        let tiling = saved.tiling;
         // ∂x[s] = Σ_k W_{2−k}ᵀ · ∂y[s + (k − 1)·d]: the same convolution of ∂y, transposed weight.
         let x = want[0].then(|| {
             let dx =

@@ -171,12 +171,11 @@ impl Tiling {
 /// place.
 fn weight_transform<const N: usize>(w: &FlexTensor, g: &[[f64; 3]; N]) -> FlexTensor {
     let [cout, cin] = weight_dims(w);
-    let n = N;
     let u = transform_rows(w, false, g);
     view(
         &u,
-        &[n, cin, cout],
-        &[cin as isize, 1, (n * cin) as isize],
+        &[N, cin, cout],
+        &[cin as isize, 1, (N * cin) as isize],
         0,
     )
 }
@@ -186,12 +185,11 @@ fn weight_transform<const N: usize>(w: &FlexTensor, g: &[[f64; 3]; N]) -> FlexTe
 /// (a strided view of [`transform_rows`]'s buffer).
 fn weight_transform_transposed<const N: usize>(w: &FlexTensor, g: &[[f64; 3]; N]) -> FlexTensor {
     let [cout, cin] = weight_dims(w);
-    let n = N;
     let u = transform_rows(w, true, g);
     view(
         &u,
-        &[n, cout, cin],
-        &[cin as isize, (n * cin) as isize, 1],
+        &[N, cout, cin],
+        &[cin as isize, (N * cin) as isize, 1],
         0,
     )
 }
@@ -207,13 +205,12 @@ fn weight_dims(w: &FlexTensor) -> [usize; 2] {
 /// k-major buffer). One task per output channel, which reads its taps once for all N rows.
 fn transform_rows<const N: usize>(w: &FlexTensor, flip: bool, g: &[[f64; 3]; N]) -> FlexTensor {
     let [cout, cin] = weight_dims(w);
-    let n = N;
     let layout = w.layout();
     let stride = |axis: usize| layout.strides()[axis] as usize;
     let (so, si, sk, at) = (stride(0), stride(1), stride(2), layout.start_offset());
     let data = w.storage::<f32>();
-    let mut u = zeros(cout * n * cin);
-    u.par_chunks_mut(n * cin).enumerate().for_each(|(o, out)| {
+    let mut u = zeros(cout * N * cin);
+    u.par_chunks_mut(N * cin).enumerate().for_each(|(o, out)| {
         let base = at + o * so;
         if si == 3 && sk == 1 {
             // The stored layout: the channel's taps are one contiguous run.
@@ -225,7 +222,7 @@ fn transform_rows<const N: usize>(w: &FlexTensor, flip: bool, g: &[[f64; 3]; N])
             transform_row(out, &taps, flip, g);
         }
     });
-    tensor(u, &[cout, n, cin])
+    tensor(u, &[cout, N, cin])
 }
 
 /// One output channel's N transformed rows (`out`, `N · Cin`) from its taps `[Cin, 3]`, in
