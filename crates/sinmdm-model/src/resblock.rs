@@ -11,7 +11,7 @@
 //! `SiLU(emb)` is shared by every block, so the caller passes it in precomputed. GroupNorm, the
 //! scale-shift and SiLU run as one fused op; the convolutions as GEMMs (`crate::channels_last`).
 
-use crate::kernels::{Activation, dropout};
+use crate::kernels::{Activation, dropout, residual_add};
 use burn::nn::conv::{Conv1d, Conv1dConfig};
 use burn::nn::{
     Dropout, DropoutConfig, GroupNorm, GroupNormConfig, Initializer, Linear, PaddingConfig1d,
@@ -132,7 +132,7 @@ impl ResBlock {
         match &self.skip {
             // The projection and the residual add in one op.
             Some(conv) => conv1(conv, x, Some(h)),
-            None => x + h,
+            None => residual_add(x, h),
         }
     }
 }

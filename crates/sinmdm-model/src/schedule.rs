@@ -350,6 +350,39 @@ impl Schedule {
         Ok(a * x0 + s * noise)
     }
 
+    /// [`Self::q_sample`] on host buffers `x0` and `noise` of `steps.len()` items each (any
+    /// item layout, the same in both), in parallel over items. The arithmetic is the tensor
+    /// version's (f32 coefficients, two products and a sum, no fused multiply-add), so the result
+    /// is the same to the bit; the trainer uses it because Flex runs those three element-wise
+    /// ops of a training batch on one thread.
+    pub fn q_sample_host(&self, x0: &[f32], steps: &[usize], noise: &[f32]) -> Result<Vec<f32>> {
+        use rayon::prelude::*;
+        let b = steps.len();
+        if b == 0 || x0.len() != noise.len() || !x0.len().is_multiple_of(b) {
+            return Err(Error::Invalid(format!(
+                "q_sample_host: {} and {} values for {b} items",
+                x0.len(),
+                noise.len()
+            )));
+        }
+        self.check_steps(steps, b)?;
+        let item = x0.len() / b;
+        let mut out = vec![0.0f32; x0.len()];
+        out.par_chunks_mut(item)
+            .zip(x0.par_chunks(item).zip(noise.par_chunks(item)))
+            .zip(steps.par_iter())
+            .for_each(|((dst, (x, e)), &i)| {
+                let (a, s) = (
+                    self.sqrt_alphas_cumprod[i] as f32,
+                    self.sqrt_one_minus_alphas_cumprod[i] as f32,
+                );
+                for ((d, &x), &e) in dst.iter_mut().zip(x).zip(e) {
+                    *d = a * x + s * e;
+                }
+            });
+        Ok(out)
+    }
+
     /// The posterior mean `c1·x̂0 + c2·x_t` of q(x_{t−1} | x_t, x̂0), per item.
     pub fn posterior_mean(
         &self,
@@ -417,6 +450,35 @@ mod tests {
             .filter(|&&b| b == MAX_BETA)
             .count();
         assert_eq!(clipped, 1);
+    }
+
+    /// The host version is the tensor version to the bit (the trainer's batches rely on it),
+    /// and refuses mismatched buffers and steps outside the schedule.
+    #[test]
+    fn q_sample_host_is_q_sample_to_the_bit() {
+        let s = Schedule::paper();
+        let dev = Device::flex();
+        let (b, c, f) = (3, 5, 7);
+        let x0: Vec<f32> = (0..b * c * f)
+            .map(|i| (i as f32 * 0.37).sin() * 2.0)
+            .collect();
+        let noise: Vec<f32> = (0..b * c * f).map(|i| (i as f32 * 0.91).cos()).collect();
+        let steps = [0, 499, 999];
+        let t = |v: &[f32]| Tensor::<3>::from_data(TensorData::new(v.to_vec(), [b, c, f]), &dev);
+        let want: Vec<f32> = s
+            .q_sample(t(&x0), &steps, t(&noise))
+            .unwrap()
+            .into_data()
+            .try_into_vec()
+            .unwrap();
+        let got = s.q_sample_host(&x0, &steps, &noise).unwrap();
+        let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+        assert_eq!(bits(&got), bits(&want));
+        // Item 0 (t = 0) is nearly x0, item 2 (t = 999) nearly the noise.
+        assert!((got[0] - x0[0]).abs() < 0.02 && (got[2 * c * f] - noise[2 * c * f]).abs() < 1e-3);
+        assert!(s.q_sample_host(&x0, &steps, &noise[1..]).is_err());
+        assert!(s.q_sample_host(&x0, &[0, 1], &noise).is_err());
+        assert!(s.q_sample_host(&x0, &[0, 1, 1000], &noise).is_err());
     }
 
     #[test]

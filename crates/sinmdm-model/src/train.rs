@@ -24,6 +24,7 @@ use burn::prelude::*;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
+use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use crate::adamw::AdamW;
@@ -385,7 +386,6 @@ const NOISE_CHUNK: usize = 1 << 15;
 /// order the chunks run in. (Drawn in one stream, the paper step's 1.4 M values took about
 /// 7 ms on one thread while the other waited.)
 fn normals(seed: u64, n: usize) -> Vec<f32> {
-    use rayon::prelude::*;
     let mut out = vec![0.0f32; n];
     out.par_chunks_mut(NOISE_CHUNK)
         .enumerate()
@@ -516,14 +516,20 @@ impl Trainer {
         let backend_seed: u64 = self.rng.random();
         self.device.seed(backend_seed);
 
-        let x0 = if crop.is_some() {
-            Tensor::<3>::from_data(TensorData::new(x0_host, [b, c, w]), &self.device)
+        // The batch and its noised copy are made here, in parallel: Flex would repeat the clip
+        // and run q_sample's three element-wise ops on one thread.
+        let x0_host = if crop.is_some() {
+            x0_host
         } else {
-            Tensor::<3>::from_data(TensorData::new(x0_host, [1, c, w]), &self.device)
-                .repeat_dim(0, b)
+            let mut batch = vec![0.0f32; b * x0_host.len()];
+            batch
+                .par_chunks_mut(x0_host.len())
+                .for_each(|item| item.copy_from_slice(&x0_host));
+            batch
         };
-        let noise = Tensor::<3>::from_data(TensorData::new(noise, [b, c, w]), &self.device);
-        let x_t = self.schedule.q_sample(x0.clone(), &steps, noise)?;
+        let x_t = self.schedule.q_sample_host(&x0_host, &steps, &noise)?;
+        let x0 = Tensor::<3>::from_data(TensorData::new(x0_host, [b, c, w]), &self.device);
+        let x_t = Tensor::<3>::from_data(TensorData::new(x_t, [b, c, w]), &self.device);
         let t = Tensor::<1, Int>::from_data(
             TensorData::new(steps.iter().map(|&s| s as i64).collect::<Vec<_>>(), [b]),
             &self.device,

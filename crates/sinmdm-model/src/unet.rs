@@ -7,7 +7,7 @@
 //! one zero frame appended before the first conv (it takes part in every GroupNorm) and the output
 //! is cropped back, as in the reference. The output is the x0 prediction.
 
-use crate::kernels::Activation;
+use crate::kernels::{Activation, concat_channels};
 use burn::module::{ModuleVisitor, Param};
 use burn::nn::GroupNorm;
 use burn::nn::conv::Conv1d;
@@ -276,7 +276,7 @@ impl UNet {
         let h2 = self
             .out0_attn
             .forward(self.out0_res.forward_scale_shift(h1.clone(), ss_out0));
-        let cat = Tensor::cat(vec![h2.clone(), h0.clone()], 2);
+        let cat = concat_channels(h2.clone(), h0.clone());
         let h3 = self
             .out1_attn
             .forward(self.out1_res.forward_scale_shift(cat, ss_out1));

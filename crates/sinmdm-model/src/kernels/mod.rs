@@ -23,16 +23,20 @@ mod unwritten;
 #[cfg(feature = "flex")]
 mod winograd;
 
+pub mod concat;
 pub mod conv_k3;
 pub mod dropout;
 pub mod group_norm_act;
 pub mod linear;
 pub mod mse;
+pub mod residual;
 pub mod window_attention;
 
+pub use concat::{concat_channels, concat_channels_reference};
 pub use conv_k3::{conv_k3, conv_k3_dilated, conv_k3_dilated_reference, conv_k3_reference};
 pub use dropout::{dropout, dropout_reference};
 pub use group_norm_act::{Activation, GroupNormSpec, group_norm_act, group_norm_act_reference};
 pub use linear::{linear, linear_reference};
 pub use mse::{mse_per_item, mse_per_item_reference};
+pub use residual::residual_add;
 pub use window_attention::{window_attention, window_attention_reference};
