@@ -138,6 +138,9 @@ mod fast {
         /// Per (b, g) mean and 1/σ, `[B·G]`.
         mean: Vec<f32>,
         rstd: Vec<f32>,
+        /// The input as the autodiff graph knows it (training only), so that the backward pass
+        /// can take the gradient its other consumers already registered for it.
+        input: Option<bridge::AdTensor>,
     }
 
     /// Rows summed in f32 before being added to the f64 totals (bounds the f32 rounding error
@@ -254,11 +257,15 @@ mod fast {
         (g_scale, g_shift)
     }
 
-    /// Backward pass B: gx = rstd·(gz·scale − k1 − n·k2), in place over `gz`.
+    /// Backward pass B: gx = rstd·(gz·scale − k1 − n·k2), in place over `gz`, plus `acc` (the
+    /// gradient the input's other consumers registered) where given: the sum Burn's
+    /// `Gradients::register` would form afterwards (`gx + acc`, the same f32 add), in this pass
+    /// instead of a serial one of its own.
     #[multiversion(targets("x86_64+avx512f+avx512bw+avx512vl+avx2+fma", "x86_64+avx2+fma"))]
     fn grad_pass_b<'k>(
         g: &mut [f32],
         xb: &[f32],
+        acc: Option<&[f32]>,
         k: &ChannelCoefs<'k>,
         scale: &[f32],
         k1: &[f32],
@@ -266,11 +273,25 @@ mod fast {
     ) {
         let c = k.mean.len();
         let (m, r, s, k1, k2) = (&k.mean[..c], &k.rstd[..c], &scale[..c], &k1[..c], &k2[..c]);
-        for (gr, xr) in g.chunks_exact_mut(c).zip(xb.chunks_exact(c)) {
-            let (gr, xr) = (&mut gr[..c], &xr[..c]);
-            for ch in 0..c {
-                let n = (xr[ch] - m[ch]) * r[ch];
-                gr[ch] = r[ch] * (gr[ch] * s[ch] - k1[ch] - n * k2[ch]);
+        match acc {
+            Some(acc) => {
+                let rows = g.chunks_exact_mut(c).zip(xb.chunks_exact(c));
+                for ((gr, xr), ar) in rows.zip(acc.chunks_exact(c)) {
+                    let (gr, xr, ar) = (&mut gr[..c], &xr[..c], &ar[..c]);
+                    for ch in 0..c {
+                        let n = (xr[ch] - m[ch]) * r[ch];
+                        gr[ch] = r[ch] * (gr[ch] * s[ch] - k1[ch] - n * k2[ch]) + ar[ch];
+                    }
+                }
+            }
+            None => {
+                for (gr, xr) in g.chunks_exact_mut(c).zip(xb.chunks_exact(c)) {
+                    let (gr, xr) = (&mut gr[..c], &xr[..c]);
+                    for ch in 0..c {
+                        let n = (xr[ch] - m[ch]) * r[ch];
+                        gr[ch] = r[ch] * (gr[ch] * s[ch] - k1[ch] - n * k2[ch]);
+                    }
+                }
             }
         }
     }
@@ -370,15 +391,20 @@ mod fast {
             shift,
             mean,
             rstd,
+            input: None,
         };
         // SAFETY: the sequences' rows cover the buffer, and `normalise_rows` writes every
         // channel of every row.
         (tensor(unsafe { y.assume_written() }, &[b, f, c]), saved)
     }
 
-    /// Gradients of (x, scale, shift).
+    /// Gradients of (x, scale, shift); `acc`, a gradient of x's shape, is added to ∂x.
     #[allow(unsafe_code)] // The gradient's slots are all written: see the SAFETY notes.
-    fn backward(saved: &Saved, gy: FlexTensor) -> (FlexTensor, FlexTensor, FlexTensor) {
+    fn backward(
+        saved: &Saved,
+        gy: FlexTensor,
+        acc: Option<&[f32]>,
+    ) -> (FlexTensor, FlexTensor, FlexTensor) {
         let Dims { b, f, c } = saved.dims;
         let g = saved.spec.groups;
         let cg = c / g;
@@ -392,6 +418,13 @@ mod fast {
             "group_norm_act backward: gradient of {} values for [{b}, {f}, {c}]",
             gyv.len()
         );
+        if let Some(acc) = acc {
+            assert_eq!(
+                acc.len(),
+                b * f * c,
+                "group_norm_act backward: accumulated gradient"
+            );
+        }
         let (sv, tv) = (values(&saved.scale), values(&saved.shift));
         let act = saved.spec.activation;
         let mut gx = Unwritten::new(b * f * c);
@@ -431,7 +464,8 @@ mod fast {
                     }
                 }
                 // Pass B: gx = rstd·(gz·scale − mean(gn) − n·mean(gn·n)).
-                grad_pass_b(gxb, xb, &coefs, s, &k1, &k2);
+                let acc = acc.map(|a| &a[bi * f * c..(bi + 1) * f * c]);
+                grad_pass_b(gxb, xb, acc, &coefs, s, &k1, &k2);
                 (
                     g_scale.into_iter().map(|v| v as f32).collect(),
                     g_shift.into_iter().map(|v| v as f32).collect(),
@@ -454,6 +488,11 @@ mod fast {
         )
     }
 
+    /// How many backward passes added an earlier gradient of x inside pass B (tests only).
+    #[cfg(test)]
+    pub(super) static FUSED_ADDS: std::sync::atomic::AtomicUsize =
+        std::sync::atomic::AtomicUsize::new(0);
+
     #[derive(Debug)]
     struct GroupNormActBackward;
 
@@ -463,7 +502,27 @@ mod fast {
         fn backward(self, ops: Ops<Self::State, 3>, grads: &mut Gradients, _: &mut Checkpointer) {
             let [px, ps, pt] = ops.parents;
             let gy = grads.consume::<Flex>(&ops.node);
-            let (gx, gs, gt) = backward(&ops.state, gy);
+            // x's gradient so far (from its consumers later in the graph, whose backward ran
+            // first), if it has x's dense shape: added inside pass B rather than by `register`.
+            let dense =
+                |t: &FlexTensor| t.layout().is_contiguous() && t.layout().start_offset() == 0;
+            let mut acc = match (&px, &ops.state.input) {
+                (Some(_), Some(input)) => grads.remove::<Flex>(input),
+                _ => None,
+            };
+            let fused = acc.take_if(|t| {
+                dense(t) && t.layout().num_elements() == ops.state.x.layout().num_elements()
+            });
+            let (gx, gs, gt) = backward(&ops.state, gy, fused.as_ref().map(values));
+            #[cfg(test)]
+            FUSED_ADDS.fetch_add(
+                usize::from(fused.is_some()),
+                std::sync::atomic::Ordering::Relaxed,
+            );
+            // A gradient that could not be fused goes back, to be added as usual.
+            if let (Some(node), Some(old)) = (&px, acc) {
+                grads.register::<Flex>(node.id, old);
+            }
             for (parent, grad) in [(px, gx), (ps, gs), (pt, gt)] {
                 if let Some(node) = parent {
                     grads.register::<Flex>(node.id, grad);
@@ -478,6 +537,7 @@ mod fast {
         shift: bridge::AdTensor,
         spec: GroupNormSpec,
     ) -> bridge::AdTensor {
+        let input = x.clone();
         let (x, gx) = x.into_parts();
         let (s, gs) = scale.into_parts();
         let (t, gt) = shift.into_parts();
@@ -487,7 +547,8 @@ mod fast {
             .stateful()
         {
             OpsKind::Tracked(prep) => {
-                let (y, saved) = forward(x, s, t, spec);
+                let (y, mut saved) = forward(x, s, t, spec);
+                saved.input = Some(input);
                 prep.finish(saved, y)
             }
             OpsKind::UnTracked(prep) => prep.finish(forward(x, s, t, spec).0),
@@ -567,6 +628,50 @@ mod tests {
                 grad_of(&t, &want),
                 2e-5,
             );
+        }
+    }
+
+    /// When x also feeds ops later in the graph, their gradient (registered first) is added
+    /// inside the backward pass: the result is the separately formed sum to the bit, and the
+    /// fused path is taken (a strided earlier gradient is left to `register` instead).
+    #[test]
+    fn an_earlier_gradient_of_x_is_added_in_the_pass_to_the_bit() {
+        use std::sync::atomic::Ordering;
+        let dev = Device::flex().autodiff();
+        let (b, f, c, g) = (2, 40, 16, 4);
+        let spec = spec(g, Activation::Silu);
+        let s = random([b, c], &dev);
+        let t = random([b, c], &dev);
+        let (r, q) = (random([b, f, c], &dev), random([b, f, c], &dev));
+        let x0 = random([b, f, c], &dev);
+        let bits = |t: Tensor<3>| -> Vec<u32> {
+            let v = t.into_data().try_into_vec::<f32>().unwrap();
+            v.into_iter().map(f32::to_bits).collect()
+        };
+        // x's gradient from GN alone, and from the second consumer alone (q).
+        let x = x0.clone().require_grad();
+        let alone = (group_norm_act(x.clone(), s.clone(), t.clone(), spec) * r.clone())
+            .sum()
+            .backward();
+        let gn_only = grad_of(&x, &alone);
+        for name in ["dense", "strided"] {
+            let x = x0.clone().require_grad();
+            let before = crate::kernels::group_norm_act::fast::FUSED_ADDS.load(Ordering::Relaxed);
+            let y = group_norm_act(x.clone(), s.clone(), t.clone(), spec);
+            // Created after the GroupNorm, so its backward runs first. Through a transposed
+            // view, x's gradient arrives as a strided view: not fused, added by `register`.
+            let second = if name == "dense" {
+                (x.clone() * q.clone()).sum()
+            } else {
+                (x.clone().swap_dims(1, 2) * q.clone().swap_dims(1, 2)).sum()
+            };
+            let grads = ((y * r.clone()).sum() + second).backward();
+            let after = crate::kernels::group_norm_act::fast::FUSED_ADDS.load(Ordering::Relaxed);
+            let want = gn_only.clone() + q.clone();
+            assert_eq!(bits(grad_of(&x, &grads)), bits(want), "{name}");
+            if name == "dense" {
+                assert!(after > before, "the fused path was not taken");
+            }
         }
     }
 }
