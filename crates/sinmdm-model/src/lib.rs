@@ -14,6 +14,7 @@ pub mod ema;
 pub mod embedding;
 pub mod error;
 pub mod features;
+pub mod hot_workers;
 pub mod import;
 pub mod kernels;
 pub mod model_file;

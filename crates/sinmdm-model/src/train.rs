@@ -469,7 +469,8 @@ impl Trainer {
 
     /// One optimizer step on the clip `data` `[C, F]`. Returns the step's loss.
     pub fn step(&mut self, data: &Features) -> Result<f32> {
-        rayon::scope(|_| self.step_in_pool(data))
+        // In the pool, with the other workers kept looking for the step's tasks.
+        rayon::scope(|_| crate::hot_workers::run(|| self.step_in_pool(data)))
     }
 
     fn step_in_pool(&mut self, data: &Features) -> Result<f32> {
