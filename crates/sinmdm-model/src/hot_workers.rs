@@ -13,13 +13,18 @@
 //! it: there the workers' own spin already bridges the gaps (1.00–1.04×).
 //!
 //! The spinners are ordinary rayon jobs, one per other worker (`spawn_broadcast`), that run
-//! the step's tasks through `rayon::yield_now` until the step ends, then return. They only
+//! the step's tasks through `rayon::yield_now` until the step ends, then return. The step
+//! starts only once they run (or a millisecond has passed), so that a worker takes its spinner
+//! from its idle loop: taken up inside a wait for one of the step's tasks (as rayon does while
+//! a worker waits), a spinner would hold that task's completion until the step ends, and the
+//! step would never end. They only
 //! spin when the pool has no more threads than the machine has cores, so that they never take
 //! a core from the thread they serve. The results do not change: which thread runs a task
 //! never does.
 
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+use std::time::{Duration, Instant};
 
 /// Runs `f` on the current thread while the pool's other workers spin for its tasks.
 ///
@@ -34,11 +39,12 @@ use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 /// assert_eq!(sum, 499_500);
 /// ```
 pub fn run<R>(f: impl FnOnce() -> R) -> R {
-    run_counted(f, &Arc::new(AtomicUsize::new(0)))
+    run_counted(f, &Arc::new(AtomicUsize::new(0)), Duration::from_millis(1))
 }
 
-/// [`run`], counting the spinners alive in `live` (for the tests).
-fn run_counted<R>(f: impl FnOnce() -> R, live: &Arc<AtomicUsize>) -> R {
+/// [`run`], counting the spinners alive in `live` (for the tests), waiting up to `wait` for
+/// them to start.
+fn run_counted<R>(f: impl FnOnce() -> R, live: &Arc<AtomicUsize>, wait: Duration) -> R {
     let Some(driver) = rayon::current_thread_index() else {
         return f();
     };
@@ -48,13 +54,24 @@ fn run_counted<R>(f: impl FnOnce() -> R, live: &Arc<AtomicUsize>) -> R {
         return f();
     }
     let done = Arc::new(AtomicBool::new(false));
-    let (flag, count) = (Arc::clone(&done), Arc::clone(live));
+    let accepting = Arc::new(AtomicBool::new(true));
+    let started = Arc::new(AtomicUsize::new(0));
+    let (flag, open, count, alive) = (
+        Arc::clone(&done),
+        Arc::clone(&accepting),
+        Arc::clone(&started),
+        Arc::clone(live),
+    );
     rayon::spawn_broadcast(move |ctx| {
-        // The driver's own copy (run whenever it next looks for work) has nothing to do.
-        if ctx.index() == driver {
+        // The driver's own copy (run whenever it next looks for work) has nothing to do. A
+        // spinner that starts after the driver stopped waiting for it may have been picked up
+        // by a worker waiting inside one of the step's tasks: spinning there until the step
+        // ends would keep that task from finishing, and the step with it.
+        if ctx.index() == driver || !open.load(Ordering::Acquire) {
             return;
         }
         count.fetch_add(1, Ordering::AcqRel);
+        alive.fetch_add(1, Ordering::AcqRel);
         while !flag.load(Ordering::Acquire) {
             if !matches!(rayon::yield_now(), Some(rayon::Yield::Executed)) {
                 // A short pause between looks, so that the driver's deque is not hammered.
@@ -63,8 +80,17 @@ fn run_counted<R>(f: impl FnOnce() -> R, live: &Arc<AtomicUsize>) -> R {
                 }
             }
         }
-        count.fetch_sub(1, Ordering::AcqRel);
+        alive.fetch_sub(1, Ordering::AcqRel);
     });
+    // The spinners start before the step does, while this thread queues no task: a worker
+    // can then only pick its spinner up from its idle loop, never from inside a task of the
+    // step (see above). A worker busy elsewhere gets a millisecond; then the step starts
+    // without it.
+    let deadline = Instant::now() + wait;
+    while started.load(Ordering::Acquire) < threads - 1 && Instant::now() < deadline {
+        std::hint::spin_loop();
+    }
+    accepting.store(false, Ordering::Release);
     // Raised however `f` ends (a panic included), so that no spinner outlives the step.
     struct Stop(Arc<AtomicBool>);
     impl Drop for Stop {
@@ -80,7 +106,6 @@ fn run_counted<R>(f: impl FnOnce() -> R, live: &Arc<AtomicUsize>) -> R {
 mod tests {
     use super::*;
     use rayon::prelude::*;
-    use std::time::{Duration, Instant};
 
     /// Waits up to 5 s for `live` to reach 0; false if it did not.
     fn all_stopped(live: &AtomicUsize) -> bool {
@@ -113,13 +138,6 @@ mod tests {
         let (sum, seen, spinning) = pool.install(|| {
             run_counted(
                 || {
-                    // Give the broadcast job time to start on the other worker.
-                    let start = Instant::now();
-                    while live.load(Ordering::Acquire) == 0
-                        && start.elapsed() < Duration::from_secs(5)
-                    {
-                        std::hint::spin_loop();
-                    }
                     let spinning = live.load(Ordering::Acquire);
                     let threads: std::collections::HashSet<usize> = (0..64)
                         .into_par_iter()
@@ -133,6 +151,7 @@ mod tests {
                     (sum, threads.len(), spinning)
                 },
                 &live,
+                Duration::from_secs(5),
             )
         });
         assert_eq!(sum, 49_995_000);
@@ -142,7 +161,7 @@ mod tests {
         // A panicking step stops its spinner too, and the pool stays usable.
         let caught = pool.install(|| {
             std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
-                run_counted(|| panic!("a failing step"), &live)
+                run_counted(|| panic!("a failing step"), &live, Duration::from_secs(5))
             }))
         });
         assert!(caught.is_err());
@@ -154,7 +173,8 @@ mod tests {
     #[test]
     fn no_spinner_outside_a_pool_or_when_oversubscribed() {
         let live = Arc::new(AtomicUsize::new(0));
-        assert_eq!(run_counted(|| 3, &live), 3);
+        let wait = Duration::from_secs(1);
+        assert_eq!(run_counted(|| 3, &live, wait), 3);
         let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
         let seen = pool(cores + 1).install(|| {
             run_counted(
@@ -163,9 +183,43 @@ mod tests {
                     live.load(Ordering::Acquire)
                 },
                 &live,
+                wait,
             )
         });
         assert_eq!(seen, 0);
         assert_eq!(live.load(Ordering::Acquire), 0);
+    }
+
+    /// Thousands of steps that open with nested parallel work (as the trainer's noise draw
+    /// does) all finish: a spinner taken up inside one of a step's tasks would hang one.
+    #[test]
+    fn steps_of_nested_parallel_work_all_finish() {
+        let (tx, rx) = std::sync::mpsc::channel();
+        std::thread::spawn(move || {
+            let pool = pool(2);
+            let mut total = 0u64;
+            for step in 0..3000u64 {
+                // Long enough for the other worker to fall asleep, as between training steps.
+                if step % 4 == 0 {
+                    std::thread::sleep(Duration::from_micros(300));
+                }
+                total += pool.install(|| {
+                    run(|| {
+                        let mut v = vec![0u64; 8192];
+                        v.par_chunks_mut(64)
+                            .enumerate()
+                            .for_each(|(i, c)| c.iter_mut().for_each(|x| *x = i as u64 + step));
+                        v.par_iter().sum::<u64>()
+                    })
+                });
+            }
+            let _ = tx.send(total);
+        });
+        let total = rx
+            .recv_timeout(Duration::from_secs(120))
+            .expect("the steps did not finish: a spinner held a step");
+        // Σ over steps of Σ_i 64·(i + step), i < 128.
+        let per_step = |s: u64| 64 * (127 * 128 / 2 + 128 * s);
+        assert_eq!(total, (0..3000).map(per_step).sum::<u64>());
     }
 }
