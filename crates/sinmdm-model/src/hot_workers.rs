@@ -17,10 +17,10 @@
 //! starts only once they run (or a millisecond has passed), so that a worker takes its spinner
 //! from its idle loop: taken up inside a wait for one of the step's tasks (as rayon does while
 //! a worker waits), a spinner would hold that task's completion until the step ends, and the
-//! step would never end. They only
-//! spin when the pool has no more threads than the machine has cores, so that they never take
-//! a core from the thread they serve. The results do not change: which thread runs a task
-//! never does.
+//! step would never end. They only spin when the pool has no more threads than the machine has
+//! cores, so that they never take a core from the thread they serve, and the trainer only asks
+//! for them on the CPU backend (a GPU step would keep a core busy for nothing). The results do
+//! not change: which thread runs a task never does.
 
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};

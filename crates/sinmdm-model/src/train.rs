@@ -469,8 +469,18 @@ impl Trainer {
 
     /// One optimizer step on the clip `data` `[C, F]`. Returns the step's loss.
     pub fn step(&mut self, data: &Features) -> Result<f32> {
-        // In the pool, with the other workers kept looking for the step's tasks.
-        rayon::scope(|_| crate::hot_workers::run(|| self.step_in_pool(data)))
+        // In the pool; on the CPU, with the other workers kept looking for the step's tasks.
+        #[cfg(feature = "flex")]
+        let cpu = crate::kernels::bridge::on_flex(&self.device);
+        #[cfg(not(feature = "flex"))]
+        let cpu = false;
+        rayon::scope(|_| {
+            if cpu {
+                crate::hot_workers::run(|| self.step_in_pool(data))
+            } else {
+                self.step_in_pool(data)
+            }
+        })
     }
 
     fn step_in_pool(&mut self, data: &Features) -> Result<f32> {

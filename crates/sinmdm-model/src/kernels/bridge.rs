@@ -64,6 +64,12 @@ pub(crate) fn placement(tensors: &[DispatchTensor]) -> Placement {
     }
 }
 
+/// Whether `device` runs on Flex (plain, or autodiff without checkpointing): the CPU path.
+pub(crate) fn on_flex(device: &burn::prelude::Device) -> bool {
+    let probe = Tensor::<1>::zeros([1], device);
+    placement(&[peek(&probe)]) != Placement::Other
+}
+
 /// A cheap handle copy of `t` as a dispatch tensor (tensors are reference counted).
 pub(crate) fn peek<const D: usize>(t: &Tensor<D>) -> DispatchTensor {
     t.clone().into_dispatch()
@@ -106,4 +112,16 @@ pub(crate) fn from_ad<const D: usize>(t: AdTensor) -> Tensor<D> {
         ))),
         autodiff: DispatchAutodiffContext::Enabled(GradientCheckpointingStrategy::Disabled),
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use burn::prelude::Device;
+
+    #[test]
+    fn flex_devices_are_recognised() {
+        assert!(on_flex(&Device::flex()));
+        assert!(on_flex(&Device::flex().autodiff()));
+    }
 }
