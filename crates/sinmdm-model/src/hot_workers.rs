@@ -13,11 +13,14 @@
 //! it: there the workers' own spin already bridges the gaps (1.00–1.04×).
 //!
 //! The spinners are ordinary rayon jobs, one per other worker (`spawn_broadcast`), that run
-//! the step's tasks through `rayon::yield_now` until the step ends, then return. The step
-//! starts only once they run (or a millisecond has passed), so that a worker takes its spinner
-//! from its idle loop: taken up inside a wait for one of the step's tasks (as rayon does while
-//! a worker waits), a spinner would hold that task's completion until the step ends, and the
-//! step would never end. They only spin when the pool has no more threads than the machine has
+//! whatever work the pool has (the step's tasks) through `rayon::yield_now` until the step ends,
+//! then return once the job they are running is done. The step starts only once they run (or a
+//! millisecond has passed), so that no worker takes its spinner while waiting inside one of the
+//! step's tasks (rayon runs queued jobs while a worker waits): there, a spinner would hold that
+//! task's completion until the step ends, and the step would never end. In a pool shared with
+//! other work, a spinner may still start inside someone else's task and hold it for the length
+//! of the step: the trainer runs its steps in a pool of its own making or the global one, with
+//! nothing else in flight. They only spin when the pool has no more threads than the machine has
 //! cores, so that they never take a core from the thread they serve, and the trainer only asks
 //! for them on the CPU backend (a GPU step would keep a core busy for nothing). The results do
 //! not change: which thread runs a task never does.
@@ -70,8 +73,9 @@ fn run_counted<R>(f: impl FnOnce() -> R, live: &Arc<AtomicUsize>, wait: Duration
         if ctx.index() == driver || !open.load(Ordering::Acquire) {
             return;
         }
-        count.fetch_add(1, Ordering::AcqRel);
+        // Counted alive before started, so that a step that saw it start also sees it alive.
         alive.fetch_add(1, Ordering::AcqRel);
+        count.fetch_add(1, Ordering::AcqRel);
         while !flag.load(Ordering::Acquire) {
             if !matches!(rayon::yield_now(), Some(rayon::Yield::Executed)) {
                 // A short pause between looks, so that the driver's deque is not hammered.
@@ -83,15 +87,14 @@ fn run_counted<R>(f: impl FnOnce() -> R, live: &Arc<AtomicUsize>, wait: Duration
         alive.fetch_sub(1, Ordering::AcqRel);
     });
     // The spinners start before the step does, while this thread queues no task: a worker
-    // can then only pick its spinner up from its idle loop, never from inside a task of the
-    // step (see above). A worker busy elsewhere gets a millisecond; then the step starts
-    // without it.
+    // then never picks its spinner up from inside a task of this step (see above). A worker
+    // busy elsewhere gets a millisecond; then the step starts without it.
     let deadline = Instant::now() + wait;
     while started.load(Ordering::Acquire) < threads - 1 && Instant::now() < deadline {
         std::hint::spin_loop();
     }
     accepting.store(false, Ordering::Release);
-    // Raised however `f` ends (a panic included), so that no spinner outlives the step.
+    // Raised however `f` ends (a panic included), so that the spinners stop with the step.
     struct Stop(Arc<AtomicBool>);
     impl Drop for Stop {
         fn drop(&mut self) {

@@ -352,13 +352,13 @@ impl Schedule {
 
     /// [`Self::q_sample`] on host buffers `x0` and `noise` of `steps.len()` items each (any
     /// item layout, the same in both), in parallel over items. The arithmetic is the tensor
-    /// version's (f32 coefficients, two products and a sum, no fused multiply-add), so the result
-    /// is the same to the bit; the trainer uses it because Flex runs those three element-wise
-    /// ops of a training batch on one thread.
+    /// version's on Flex (f32 coefficients, two products and a sum, no fused multiply-add), so
+    /// the result is the same to the bit there; the trainer uses it because Flex runs those three
+    /// element-wise ops of a training batch on one thread.
     pub fn q_sample_host(&self, x0: &[f32], steps: &[usize], noise: &[f32]) -> Result<Vec<f32>> {
         use rayon::prelude::*;
         let b = steps.len();
-        if b == 0 || x0.len() != noise.len() || !x0.len().is_multiple_of(b) {
+        if b == 0 || x0.is_empty() || x0.len() != noise.len() || !x0.len().is_multiple_of(b) {
             return Err(Error::Invalid(format!(
                 "q_sample_host: {} and {} values for {b} items",
                 x0.len(),

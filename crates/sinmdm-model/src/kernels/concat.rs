@@ -76,6 +76,9 @@ mod fast {
     #[allow(unsafe_code)] // The output's slots are all written: see the SAFETY note.
     fn forward(a: FlexTensor, b: FlexTensor) -> FlexTensor {
         let ([bs, f, ca], [_, _, cb]) = (dims(&a), dims(&b));
+        if ca + cb == 0 {
+            return tensor(Vec::new(), &[bs, f, 0]);
+        }
         let (a, b) = (contiguous(a), contiguous(b));
         let (av, bv) = (values(&a), values(&b));
         let c = ca + cb;
@@ -105,6 +108,10 @@ mod fast {
     ) -> (Option<FlexTensor>, Option<FlexTensor>) {
         let [bs, f, c] = dims(&gy);
         let cb = c - ca;
+        if c == 0 {
+            let empty = || tensor(Vec::new(), &[bs, f, 0]);
+            return (want[0].then(empty), want[1].then(empty));
+        }
         let gy = contiguous(gy);
         let g = values(&gy);
         let rows = bs * f;
@@ -217,6 +224,9 @@ mod tests {
             let want = r.clone().narrow(2, ca, cb).swap_dims(1, 2);
             assert_close(&name("∂b alone"), grad_of(&bt, &g), want, 0.0);
         }
+        // No channels at all: an empty result, as Tensor::cat gives.
+        let empty = Tensor::<3>::zeros([2, 3, 0], &dev);
+        assert_eq!(concat_channels(empty.clone(), empty).dims(), [2, 3, 0]);
         // Plain Flex (inference).
         let plain = Device::flex();
         let (a, b) = (random([2, 9, 3], &plain), random([2, 9, 4], &plain));

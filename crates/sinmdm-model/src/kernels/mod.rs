@@ -38,5 +38,5 @@ pub use dropout::{dropout, dropout_reference};
 pub use group_norm_act::{Activation, GroupNormSpec, group_norm_act, group_norm_act_reference};
 pub use linear::{linear, linear_reference};
 pub use mse::{mse_per_item, mse_per_item_reference};
-pub use residual::residual_add;
+pub use residual::{residual_add, residual_add_reference};
 pub use window_attention::{window_attention, window_attention_reference};

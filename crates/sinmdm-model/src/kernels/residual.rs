@@ -18,6 +18,11 @@ pub fn residual_add(x: Tensor<3>, h: Tensor<3>) -> Tensor<3> {
     if let Some(y) = fast::residual_add(&x, &h) {
         return y;
     }
+    residual_add_reference(x, h)
+}
+
+/// The same with Burn's add (fallback and test oracle).
+pub fn residual_add_reference(x: Tensor<3>, h: Tensor<3>) -> Tensor<3> {
     x + h
 }
 
@@ -124,7 +129,7 @@ mod tests {
             let ht = random([b, c, f], &dev).require_grad();
             let r = random([b, f, c], &dev);
             let fast = residual_add(x.clone(), ht.clone().swap_dims(1, 2));
-            let reference = x.clone() + ht.clone().swap_dims(1, 2);
+            let reference = residual_add_reference(x.clone(), ht.clone().swap_dims(1, 2));
             assert_close("y", fast.clone(), reference.clone(), 0.0);
             let gf = (fast * r.clone()).sum().backward();
             let gr = (reference * r.clone()).sum().backward();
@@ -133,6 +138,11 @@ mod tests {
         }
         let plain = Device::flex();
         let (x, h) = (random([2, 5, 7], &plain), random([2, 5, 7], &plain));
-        assert_close("plain", residual_add(x.clone(), h.clone()), x + h, 0.0);
+        assert_close(
+            "plain",
+            residual_add(x.clone(), h.clone()),
+            residual_add_reference(x, h),
+            0.0,
+        );
     }
 }
