@@ -359,12 +359,17 @@ mod tests {
         a.0
     }
 
+    /// A width-32 network without dropout (so that two runs see the same losses).
+    fn small_net(dev: &Device) -> UNet {
+        let mut cfg = UNetConfig::paper(6).with_width(32);
+        cfg.dropout = 0.0;
+        cfg.init(dev).unwrap()
+    }
+
     #[test]
     fn matches_burns_adamw_and_round_trips() {
         let dev = Device::flex().autodiff();
-        let mut cfg = UNetConfig::paper(6).with_width(32);
-        cfg.dropout = 0.0;
-        let start = cfg.init(&dev).unwrap();
+        let start = small_net(&dev);
         let before = params(&start);
         let (mut ours, mut theirs) = (start.clone(), start);
         let mut ours_opt = AdamW::new(0.9, 0.999, 1e-8, 0.01);
@@ -414,9 +419,7 @@ mod tests {
     #[test]
     fn the_average_blended_in_the_update_is_the_separate_passes() {
         let dev = Device::flex().autodiff();
-        let mut cfg = UNetConfig::paper(6).with_width(32);
-        cfg.dropout = 0.0;
-        let start = cfg.init(&dev).unwrap();
+        let start = small_net(&dev);
         let (mut a, mut b) = (start.clone(), start.clone());
         let (mut opt_a, mut opt_b) = (AdamW::reference(), AdamW::reference());
         let (mut ema_a, mut ema_b) = (Ema::new(0.999, &start), Ema::new(0.999, &start));

@@ -7,8 +7,8 @@
 //! a virtual machine, an idle vCPU's wake-up) while the thread that split the work starts on it
 //! alone. PyTorch's OpenMP threads spin for a while before sleeping for the same reason. At the
 //! CPU preset's step (11 × 96 frames, width 128: ~250 regions in ~30 ms) this is worth 4 %
-//! (`profile_step`, alternating with and without every step: 0.955–0.970 over 999 pairs, four
-//! runs) and 600-step trainings ran 0.73–1.0× the time (8 alternating pairs, 7 faster); at the
+//! (`profile_step`, alternating with and without every step: 0.954–0.970 over 999 pairs, four
+//! runs) and 600-step trainings ran 0.71–1.0× the time (8 alternating pairs, 7 faster); at the
 //! paper's shape (regions of milliseconds) it is neutral (0.99). A sampling step does not use
 //! it: there the workers' own spin already bridges the gaps (1.00–1.04×).
 //!

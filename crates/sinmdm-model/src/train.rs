@@ -376,6 +376,19 @@ pub struct Trainer {
     ema: Option<Ema>,
     /// The per-timestep loss weights of `config.min_snr`, computed once.
     loss_weights: Option<Vec<f64>>,
+    /// Whether the device is the CPU backend (Flex): its steps keep the other workers hot.
+    on_cpu: bool,
+}
+
+/// Whether `device` is the CPU backend, whose steps run with [`crate::hot_workers`].
+fn on_cpu(device: &Device) -> bool {
+    #[cfg(feature = "flex")]
+    return crate::kernels::bridge::on_flex(device);
+    #[cfg(not(feature = "flex"))]
+    {
+        let _ = device;
+        false
+    }
 }
 
 /// Values per chunk of a step's noise.
@@ -417,6 +430,7 @@ impl Trainer {
             ema,
             rng: ChaCha8Rng::seed_from_u64(config.seed),
             loss_weights: loss_weights(&config),
+            on_cpu: on_cpu(&device),
             config,
             source,
             model,
@@ -470,12 +484,9 @@ impl Trainer {
     /// One optimizer step on the clip `data` `[C, F]`. Returns the step's loss.
     pub fn step(&mut self, data: &Features) -> Result<f32> {
         // In the pool; on the CPU, with the other workers kept looking for the step's tasks.
-        #[cfg(feature = "flex")]
-        let cpu = crate::kernels::bridge::on_flex(&self.device);
-        #[cfg(not(feature = "flex"))]
-        let cpu = false;
+        let hot = self.on_cpu;
         rayon::scope(|_| {
-            if cpu {
+            if hot {
                 crate::hot_workers::run(|| self.step_in_pool(data))
             } else {
                 self.step_in_pool(data)
@@ -727,6 +738,7 @@ impl Trainer {
             ema,
             source: raw.header.model.source.clone(),
             loss_weights: loss_weights(&config),
+            on_cpu: on_cpu(&device),
             config,
             model,
             optim,

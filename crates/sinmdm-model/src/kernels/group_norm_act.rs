@@ -488,10 +488,12 @@ mod fast {
         )
     }
 
-    /// How many backward passes added an earlier gradient of x inside pass B (tests only).
     #[cfg(test)]
-    pub(super) static FUSED_ADDS: std::sync::atomic::AtomicUsize =
-        std::sync::atomic::AtomicUsize::new(0);
+    thread_local! {
+        /// How many backward passes on this thread added an earlier gradient of x inside
+        /// pass B (tests only; per thread, so that tests running beside it do not count).
+        pub(super) static FUSED_ADDS: std::cell::Cell<usize> = const { std::cell::Cell::new(0) };
+    }
 
     #[derive(Debug)]
     struct GroupNormActBackward;
@@ -515,10 +517,7 @@ mod fast {
             });
             let (gx, gs, gt) = backward(&ops.state, gy, fused.as_ref().map(values));
             #[cfg(test)]
-            FUSED_ADDS.fetch_add(
-                usize::from(fused.is_some()),
-                std::sync::atomic::Ordering::Relaxed,
-            );
+            FUSED_ADDS.with(|n| n.set(n.get() + usize::from(fused.is_some())));
             // A gradient that could not be fused goes back, to be added as usual.
             if let (Some(node), Some(old)) = (&px, acc) {
                 grads.register::<Flex>(node.id, old);
@@ -636,7 +635,6 @@ mod tests {
     /// fused path is taken (a strided earlier gradient is left to `register` instead).
     #[test]
     fn an_earlier_gradient_of_x_is_added_in_the_pass_to_the_bit() {
-        use std::sync::atomic::Ordering;
         let dev = Device::flex().autodiff();
         let (b, f, c, g) = (2, 40, 16, 4);
         let spec = spec(g, Activation::Silu);
@@ -656,7 +654,7 @@ mod tests {
         let gn_only = grad_of(&x, &alone);
         for name in ["dense", "strided"] {
             let x = x0.clone().require_grad();
-            let before = crate::kernels::group_norm_act::fast::FUSED_ADDS.load(Ordering::Relaxed);
+            let before = fast::FUSED_ADDS.with(std::cell::Cell::get);
             let y = group_norm_act(x.clone(), s.clone(), t.clone(), spec);
             // Created after the GroupNorm, so its backward runs first. Through a transposed
             // view, x's gradient arrives as a strided view: not fused, added by `register`.
@@ -666,7 +664,7 @@ mod tests {
                 (x.clone().swap_dims(1, 2) * q.clone().swap_dims(1, 2)).sum()
             };
             let grads = ((y * r.clone()).sum() + second).backward();
-            let after = crate::kernels::group_norm_act::fast::FUSED_ADDS.load(Ordering::Relaxed);
+            let after = fast::FUSED_ADDS.with(std::cell::Cell::get);
             let want = gn_only.clone() + q.clone();
             assert_eq!(bits(grad_of(&x, &grads)), bits(want), "{name}");
             if name == "dense" {
