@@ -1,13 +1,16 @@
 #!/usr/bin/env bash
 # One training step and one sampling step of the QnA-UNet, sinmdm against the PyTorch CPU
-# baseline (../shared/bench/pytorch_step.py), same shapes, same 2 threads, in one run, the two
-# programs alternating ROUNDS times so that both see the same machine load: each round's ratio
-# is ours / PyTorch's of that round, and the table gives the rounds' medians and the ratios'
-# range (on one machine PyTorch's paper step took 408–638 ms within minutes, ours 214–290).
+# baseline (../shared/bench/pytorch_step.py), same shapes, same 2 threads, in one run. The two
+# programs alternate step by step: `sinmdm bench step --baseline-cmd` drives the baseline as a
+# step server (bench/pytorch_pair.py: its own network and step, loaded from the file), so each
+# of our steps is compared with the baseline's step next to it in time. On one machine either
+# program's step moved by a third within minutes, so runs of ten steps one after the other
+# gave round ratios from 0.33 to 0.63 around a median of 0.42.
 # Writes a Markdown table.
 #
 # Usage: bash bench/step_vs_pytorch.sh [OUT.md]   (default bench/results/step_speed.md)
-#        ITERS (default 10) timed iterations per program and round, ROUNDS (default 3).
+#        PAIRS (default 15) alternating pairs of steps per config, ITERS (default 10) the
+#        standalone timings sinmdm also reports (unprepared sampling, peak RSS).
 # Needs: a release build (`cargo build --release -p sinmdm-cli`) and torch
 # (`pip install torch`; set PYTHON=path/to/python with torch, default python3).
 set -euo pipefail
@@ -18,7 +21,7 @@ PYTHON=${PYTHON:-python3}
 SINMDM=${SINMDM:-$ROOT/target/release/sinmdm}
 BASELINE=${BASELINE:-$ROOT/../shared/bench/pytorch_step.py}
 ITERS=${ITERS:-10}
-ROUNDS=${ROUNDS:-3}
+PAIRS=${PAIRS:-15}
 [ -x "$SINMDM" ] || { echo "no $SINMDM: cargo build --release -p sinmdm-cli" >&2; exit 1; }
 [ -f "$BASELINE" ] || { echo "no $BASELINE (../shared is absent)" >&2; exit 1; }
 export RAYON_NUM_THREADS=2 OMP_NUM_THREADS=2
@@ -29,32 +32,13 @@ CONFIGS=(
   "fast 16 64 174 128"
 )
 tmp=$(mktemp -d)
-for round in $(seq "$ROUNDS"); do
-  for cfg in "${CONFIGS[@]}"; do
-    read -r name b f c w <<<"$cfg"
-    args=(--batch "$b" --frames "$f" --channels "$c" --width "$w" --iters "$ITERS" --json)
-    "$PYTHON" "$BASELINE" "${args[@]}" --threads 2 >"$tmp/$name.torch.$round.json"
-    "$SINMDM" bench step "${args[@]}" >"$tmp/$name.ours.$round.json"
-    if [ "$round" = 1 ]; then
-      "$PYTHON" "$ROOT/bench/torch_gemm.py" $((b * f)) $((3 * w)) "$w" --threads 2 --iters "$ITERS" >"$tmp/$name.torch_gemm.json"
-    fi
-  done
-done
-# Per config, one JSON per program holding each figure's median over the rounds (below) and
-# the per-round ratios.
 for cfg in "${CONFIGS[@]}"; do
-  read -r name _ <<<"$cfg"
-  "$PYTHON" - "$tmp" "$name" "$ROUNDS" <<'PY'
-import json, statistics, sys
-tmp, name, rounds = sys.argv[1], sys.argv[2], int(sys.argv[3])
-load = lambda who: [json.load(open(f"{tmp}/{name}.{who}.{r}.json")) for r in range(1, rounds + 1)]
-med = lambda runs: {k: statistics.median(r[k] for r in runs) for k, v in runs[0].items()
-                    if isinstance(v, (int, float)) and all(r.get(k) is not None for r in runs)}
-torch, ours = load("torch"), load("ours")
-ratios = {k: [o[k] / t[k] for t, o in zip(torch, ours)] for k in ("train_step_ms", "sample_step_ms_b1")}
-json.dump(med(torch), open(f"{tmp}/{name}.torch.json", "w"))
-json.dump(dict(med(ours), ratios=ratios), open(f"{tmp}/{name}.ours.json", "w"))
-PY
+  read -r name b f c w <<<"$cfg"
+  "$SINMDM" bench step --batch "$b" --frames "$f" --channels "$c" --width "$w" --iters "$ITERS" \
+    --json --pairs "$PAIRS" \
+    --baseline-cmd "'$PYTHON' '$ROOT/bench/pytorch_pair.py' --baseline '$BASELINE'" \
+    >"$tmp/$name.ours.json"
+  "$PYTHON" "$ROOT/bench/torch_gemm.py" $((b * f)) $((3 * w)) "$w" --threads 2 --iters "$ITERS" >"$tmp/$name.torch_gemm.json"
 done
 
 {
@@ -62,27 +46,27 @@ done
   echo
   echo "Hardware: $(nproc) cores, $(grep -m1 'model name' /proc/cpuinfo | cut -d: -f2 | sed 's/^ //'); $(uname -sr)."
   echo "PyTorch $("$PYTHON" -c 'import torch; print(torch.__version__)'); sinmdm $(git rev-parse --short HEAD 2>/dev/null || echo '?') (release build, Flex backend with the fused kernels)."
-  echo "Both programs with 2 threads, run alternately $ROUNDS times in one session ($(date -u +%Y-%m-%d)), each time the median of $ITERS timed iterations after one warm-up; the table gives the medians over the rounds, train and sample ratio = the median of the rounds' ratios (their range in brackets), the unprepared one that of the medians."
-  echo "Command: \`bash bench/step_vs_pytorch.sh\`. train = forward + backward + AdamW; sample = one denoising forward, batch 1: for sinmdm a step of a 100-step respaced run, whose timesteps the sampler prepares once (their conditioning in one batch; that preparation's share of a step is included), and, in the next column, the same forward without the preparation."
+  echo "Both programs with 2 threads, alternating step by step in one run ($(date -u +%Y-%m-%d)): $PAIRS pairs of training steps, then $PAIRS pairs of sampling turns (each the median of 9 steps), each turn after a 100 ms pause, which program goes first alternating from pair to pair. ms = each program's median over its turns; ratio = the median of the pairs' ratios sinmdm / PyTorch, [first, third quartile], then the range."
+  echo "Command: \`PYTHON=python-with-torch bash bench/step_vs_pytorch.sh\` (\`sinmdm bench step --baseline-cmd 'python bench/pytorch_pair.py'\`). train = forward + backward + AdamW; sample = one denoising forward, batch 1: for sinmdm a step of a 100-step respaced run, whose timesteps the sampler prepares once (their conditioning in one batch; that preparation's share of a step is included), and, in the next column, the same forward without the preparation (sinmdm's own median of $ITERS steps, against PyTorch's paired median)."
   echo
   echo "| config | B | frames | C | width | PyTorch train ms | sinmdm train ms | ratio | PyTorch sample ms (B=1) | sinmdm sample ms (B=1) | ratio | sinmdm unprepared ms | ratio | sinmdm train peak RSS MiB | RSS growth over the second half of the steps MiB |"
   echo "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"
   for cfg in "${CONFIGS[@]}"; do
     read -r name b f c w <<<"$cfg"
-    "$PYTHON" - "$tmp/$name.torch.json" "$tmp/$name.ours.json" "$name" "$b" "$f" "$c" "$w" <<'PY'
-import json, statistics, sys
-t, o = (json.load(open(p)) for p in sys.argv[1:3])
-name, b, f, c, w = sys.argv[3:8]
-tt, ot = t["train_step_ms"], o["train_step_ms"]
-ts, os_ = t["sample_step_ms_b1"], o["sample_step_ms_b1"]
+    "$PYTHON" - "$tmp/$name.ours.json" "$name" "$b" "$f" "$c" "$w" <<'PY'
+import json, sys
+o = json.load(open(sys.argv[1]))
+name, b, f, c, w = sys.argv[2:7]
+p = o["paired"]
 def ratio(key):
-    r = o["ratios"][key]
-    med = statistics.median(r)
-    return f"{med:.2f} [{min(r):.2f}, {max(r):.2f}]" if len(r) > 1 else f"{med:.2f}"
+    r = p[key]["ratio"]
+    return f"{r['median']:.2f} [{r['q1']:.2f}, {r['q3']:.2f}] ({r['min']:.2f}–{r['max']:.2f})"
+tt, ot = p["train"]["baseline_ms"], p["train"]["ours_ms"]
+ts, os_ = p["sample"]["baseline_ms"], p["sample"]["ours_ms"]
 peak, growth = o.get("train_peak_rss_mib"), o.get("train_rss_growth_mib")
 cold = o.get("sample_step_ms_b1_unprepared", os_)
 fmt = lambda v: "–" if v is None else f"{v:.0f}"
-print(f"| {name} | {b} | {f} | {c} | {w} | {tt:.1f} | {ot:.1f} | {ratio('train_step_ms')} | {ts:.2f} | {os_:.2f} | {ratio('sample_step_ms_b1')} | {cold:.2f} | {cold/ts:.2f} | {fmt(peak)} | {fmt(growth)} |")
+print(f"| {name} | {b} | {f} | {c} | {w} | {tt:.1f} | {ot:.1f} | {ratio('train')} | {ts:.2f} | {os_:.2f} | {ratio('sample')} | {cold:.2f} | {cold/ts:.2f} | {fmt(peak)} | {fmt(growth)} |")
 PY
   done
   echo
@@ -104,16 +88,17 @@ PY
   echo "|---|---|---|---|---|---|---|---|---|"
   for cfg in "${CONFIGS[@]}"; do
     read -r name b f c w <<<"$cfg"
-    "$PYTHON" - "$tmp/$name.torch.json" "$tmp/$name.ours.json" "$tmp/$name.torch_gemm.json" "$name" <<'PY'
+    "$PYTHON" - "$tmp/$name.ours.json" "$tmp/$name.torch_gemm.json" "$name" <<'PY'
 import json, sys
-t, o, g = (json.load(open(p)) for p in sys.argv[1:4])
-name = sys.argv[4]
+o, g = (json.load(open(p)) for p in sys.argv[1:3])
+name = sys.argv[3]
+t = {"train_step_ms": o["paired"]["train"]["baseline_ms"]}
 gf = o["train_step_gflop"]
 mult = o["train_step_gflop_multiplied"]
 peak = max(g["gemm_gflops_per_s"], o["gemm_gflops_per_s"])
 floor = mult / peak * 1e3
 print(f"| {name} | {gf:.1f} | {mult:.1f} | {g['gemm_gflops_per_s']:.1f} | {o['gemm_gflops_per_s']:.1f} | "
-      f"{gf / t['train_step_ms'] * 1e3:.1f} | {o['train_gflops_per_s']:.1f} | {floor:.0f} | {floor / t['train_step_ms']:.2f} |")
+      f"{gf / t['train_step_ms'] * 1e3:.1f} | {gf / o['paired']['train']['ours_ms'] * 1e3:.1f} | {floor:.0f} | {floor / t['train_step_ms']:.2f} |")
 PY
   done
 } >"$OUT"

@@ -139,3 +139,78 @@ fn a_training_time_budget_stops_short_and_is_not_cached() {
     assert_eq!(md.matches("(cached)").count(), 0, "{md}");
     assert!(log.contains("stopped at step"), "{log}");
 }
+
+/// `sinmdm bench step --baseline-cmd`: a fake baseline server that answers 1000 ms to every
+/// request (and records the flags it was started with) is alternated with our steps; the JSON
+/// holds both programs' medians and the pairs' ratios, ours / 1000. A server that breaks the
+/// protocol is a clean error naming what was expected.
+#[cfg(unix)]
+#[test]
+fn bench_step_alternates_with_a_baseline_server() {
+    use crate::util::{sinmdm, sinmdm_fails};
+    let dir = scratch("bench_pair");
+    let flags = dir.join("flags.txt");
+    let server = format!(
+        "f() {{ echo \"$@\" > '{}'; echo ready fake baseline; while read kind n; do echo 1000; done; }}; f",
+        flags.display()
+    );
+    let tiny = [
+        "bench",
+        "step",
+        "--batch",
+        "2",
+        "--frames",
+        "16",
+        "--channels",
+        "6",
+        "--width",
+        "32",
+        "--iters",
+        "1",
+        "--json",
+        "--pairs",
+        "3",
+        "--pause-ms",
+        "0",
+    ];
+    let out = sinmdm(
+        tiny.iter()
+            .copied()
+            .chain(["--baseline-cmd", server.as_str()]),
+    );
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let json: serde_json::Value = serde_json::from_slice(&out.stdout).expect("one JSON object");
+    let paired = &json["paired"];
+    assert_eq!(paired["baseline"], "fake baseline");
+    assert_eq!(paired["pairs"], 3);
+    let written = std::fs::read_to_string(&flags).unwrap();
+    assert!(
+        written.contains("--batch 2 --frames 16 --channels 6 --width 32 --threads"),
+        "{written}"
+    );
+    for kind in ["train", "sample"] {
+        let p = &paired[kind];
+        assert_eq!(p["baseline_ms"], 1000.0, "{p}");
+        let ours = p["ours_ms"].as_f64().unwrap();
+        let ratios: Vec<f64> = p["ratios"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|v| v.as_f64().unwrap())
+            .collect();
+        assert_eq!(ratios.len(), 3, "{p}");
+        assert!(ratios.iter().all(|r| *r > 0.0 && *r < 1.0), "{p}");
+        // The median ratio is the median of our turns over the baseline's constant 1000 ms.
+        let median = p["ratio"]["median"].as_f64().unwrap();
+        assert!((median - ours / 1000.0).abs() < 1e-12, "{p}");
+    }
+    let err = sinmdm_fails(tiny.iter().copied().chain(["--baseline-cmd", "echo hello"]));
+    assert!(
+        err.contains("expected its first line to be `ready"),
+        "{err}"
+    );
+}

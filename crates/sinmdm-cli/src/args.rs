@@ -360,6 +360,18 @@ pub struct BenchStepArgs {
     /// Compute device.
     #[arg(long, value_enum, default_value = "cpu")]
     pub device: DeviceArg,
+    /// A baseline step server to alternate with, step by step (e.g. `python3
+    /// bench/pytorch_pair.py`; run through the shell with --batch, --frames, --channels,
+    /// --width and --threads appended): the output then adds each step's ratio to the
+    /// baseline's step beside it in time.
+    #[arg(long, value_name = "CMD")]
+    pub baseline_cmd: Option<String>,
+    /// Alternating pairs of training steps (and of sampling turns) with --baseline-cmd.
+    #[arg(long, default_value_t = 15, requires = "baseline_cmd")]
+    pub pairs: usize,
+    /// Pause before each turn, so the other program's threads have gone idle (ms).
+    #[arg(long, default_value_t = 100, requires = "baseline_cmd")]
+    pub pause_ms: u64,
 }
 
 /// Which averaging protocol `sinmdm eval` follows (METRICS.md §10).

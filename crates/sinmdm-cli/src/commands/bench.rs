@@ -1,9 +1,12 @@
 //! `sinmdm bench step`: the median time of one training step (forward + backward + AdamW, the
 //! trainer's real step) and one sampling step (one denoising forward at batch 1, with its share
 //! of the run's timestep preparation, over a 100-step respaced run), printed with the JSON keys
-//! of `shared/bench/pytorch_step.py` so the two can be run side by side.
+//! of `shared/bench/pytorch_step.py` so the two can be run side by side. With `--baseline-cmd`
+//! it also alternates its steps with a baseline step server's (`bench_baseline.rs`) and reports
+//! the ratio of each step to the baseline's beside it in time.
 
 use crate::args::{BenchArgs, BenchStepArgs, BenchWhat, DeviceArg};
+use crate::commands::bench_baseline::{Baseline, Shape, Spread, StepKind};
 use crate::commands::bench_run::peak_memory;
 use crate::commands::device_of;
 use anyhow::{Result, bail};
@@ -14,10 +17,12 @@ use sinmdm::model::model_file::ModelSource;
 use sinmdm::model::sampler::{Denoiser, NetworkDenoiser};
 use sinmdm::model::schedule::timesteps_evenly;
 use sinmdm::model::train::{TrainConfig, Trainer};
-use std::time::Instant;
+use std::time::{Duration, Instant};
 
 /// The respaced run whose steps the sampling figure stands for.
 const SAMPLE_RUN_STEPS: usize = 100;
+/// Sampling steps in one turn of an alternating comparison (each program's median of them).
+const SAMPLE_TURN_STEPS: usize = 9;
 
 /// Runs `sinmdm bench`.
 pub fn run(args: BenchArgs) -> Result<()> {
@@ -39,9 +44,47 @@ fn median_ms(iters: usize, mut f: impl FnMut() -> Result<()>) -> Result<f64> {
     Ok(ts[ts.len() / 2])
 }
 
+/// `pairs` alternating turns of ours and the baseline's (`n` steps a turn; ours times its own
+/// turn), each turn after `pause`, the first program of a pair alternating too: both programs'
+/// median step time and the spread of the pairs' ratios (ours / baseline's).
+fn alternate(
+    baseline: &mut Baseline,
+    kind: StepKind,
+    n: usize,
+    pairs: usize,
+    pause: Duration,
+    mut ours: impl FnMut() -> Result<f64>,
+) -> Result<serde_json::Value> {
+    // Warm-up turns, as the standalone timings have.
+    ours()?;
+    baseline.time(kind, n)?;
+    let (mut mine, mut theirs) = (Vec::with_capacity(pairs), Vec::with_capacity(pairs));
+    for i in 0..pairs {
+        for first in [i % 2 == 0, i % 2 == 1] {
+            std::thread::sleep(pause);
+            if first {
+                mine.push(ours()?);
+            } else {
+                theirs.push(baseline.time(kind, n)?);
+            }
+        }
+    }
+    let ratios: Vec<f64> = mine.iter().zip(&theirs).map(|(o, t)| o / t).collect();
+    let med = |v: &[f64]| Spread::of(v).map(|s| s.median);
+    Ok(serde_json::json!({
+        "ours_ms": med(&mine),
+        "baseline_ms": med(&theirs),
+        "ratio": Spread::of(&ratios).map(|s| s.json()),
+        "ratios": ratios,
+    }))
+}
+
 fn step(a: BenchStepArgs) -> Result<()> {
     if a.iters == 0 || a.batch == 0 || a.frames == 0 || a.channels == 0 {
         bail!("--iters, --batch, --frames and --channels must be at least 1");
+    }
+    if a.baseline_cmd.is_some() && a.pairs == 0 {
+        bail!("--pairs must be at least 1");
     }
     let device = device_of(a.device)?;
     let mut unet = UNetConfig::paper(a.channels).with_width(a.width);
@@ -123,6 +166,47 @@ fn step(a: BenchStepArgs) -> Result<()> {
     let threads = std::thread::available_parallelism()
         .map(|n| n.get())
         .unwrap_or(1);
+    let paired = match &a.baseline_cmd {
+        None => serde_json::Value::Null,
+        Some(cmd) => {
+            let shape = Shape {
+                batch: a.batch,
+                frames: a.frames,
+                channels: a.channels,
+                width: a.width,
+                threads: rayon::current_num_threads(),
+            };
+            let mut baseline = Baseline::start(cmd, shape)?;
+            let pause = Duration::from_millis(a.pause_ms);
+            let train = alternate(&mut baseline, StepKind::Train, 1, a.pairs, pause, || {
+                let s = Instant::now();
+                trainer.step(&clip)?;
+                Ok(s.elapsed().as_secs_f64() * 1e3)
+            })?;
+            let sample = alternate(
+                &mut baseline,
+                StepKind::Sample,
+                SAMPLE_TURN_STEPS,
+                a.pairs,
+                pause,
+                || {
+                    let ms = median_ms(SAMPLE_TURN_STEPS, || {
+                        denoiser.predict_x0(&x, run.next().unwrap_or(500))?;
+                        Ok(())
+                    })?;
+                    Ok(ms + prepare_ms / SAMPLE_RUN_STEPS as f64)
+                },
+            )?;
+            serde_json::json!({
+                "baseline": baseline.description,
+                "command": cmd,
+                "pairs": a.pairs,
+                "pause_ms": a.pause_ms,
+                "train": train,
+                "sample": sample,
+            })
+        }
+    };
     let res = serde_json::json!({
         "params": params,
         "threads": threads,
@@ -145,6 +229,7 @@ fn step(a: BenchStepArgs) -> Result<()> {
         "gemm_gflops_per_s": gemm_rate,
         "train_step_gflop_multiplied": multiplied / 1e9,
         "train_floor_ms_at_gemm_rate": multiplied / gemm_rate / 1e6,
+        "paired": paired,
     });
     if a.json {
         println!("{res}");

@@ -1,6 +1,7 @@
 //! One file per subcommand; `run` dispatches.
 
 mod bench;
+mod bench_baseline;
 mod bench_run;
 mod compose;
 mod convert;
