@@ -237,9 +237,37 @@ fn step(a: BenchStepArgs) -> Result<()> {
         for (k, v) in map {
             match v.as_f64() {
                 Some(f) if v.is_f64() => println!("{k}: {f:.2}"),
+                _ if k == "paired" => print_paired(v),
                 _ => println!("{k}: {v}"),
             }
         }
     }
     Ok(())
+}
+
+/// The alternating comparison as a few readable lines (nothing when there was none).
+fn print_paired(p: &serde_json::Value) {
+    if p.is_null() {
+        return;
+    }
+    println!(
+        "paired with {} ({} pairs, {} ms pause before each turn):",
+        p["baseline"].as_str().unwrap_or("?"),
+        p["pairs"],
+        p["pause_ms"]
+    );
+    for kind in ["train", "sample"] {
+        let (t, r) = (&p[kind], &p[kind]["ratio"]);
+        let f = |v: &serde_json::Value| v.as_f64().unwrap_or(f64::NAN);
+        println!(
+            "  {kind}: ours {:.2} ms, baseline {:.2} ms; ratio {:.3} [quartiles {:.3}, {:.3}; range {:.3}–{:.3}]",
+            f(&t["ours_ms"]),
+            f(&t["baseline_ms"]),
+            f(&r["median"]),
+            f(&r["q1"]),
+            f(&r["q3"]),
+            f(&r["min"]),
+            f(&r["max"])
+        );
+    }
 }
