@@ -159,6 +159,14 @@ mod fast {
     /// still spread over several threads (a 128-frame sequence makes 4 tasks).
     const ROWS_PER_TASK: usize = 32;
 
+    /// From this many sequences per thread the forward runs a task per sequence, its
+    /// statistics and its output in one go (the sequence, 128 KiB at the paper's 128 frames ×
+    /// 256 channels, still in L2 for the second pass) instead of all the statistics first and
+    /// then the output pass over the whole batch from L3. `profile_step` alternating the two
+    /// every step, median of the adjacent-step ratios: paper shape 0.990 and 0.995 (79 pairs),
+    /// the fast preset's 0.997 (999 pairs). The same arithmetic either way.
+    const PER_SEQUENCE_FROM: usize = 2;
+
     // The loops below have an AVX-512 version besides the AVX2 one: on Zen 5 (`bench_ops`, four
     // alternating runs of two builds, the medians of each run's minimum) the forward ran 0.69×
     // and forward + backward 0.87× the AVX2 build's time, while ops left unchanged in the same
@@ -358,31 +366,49 @@ mod fast {
         let g = spec.groups;
         let xv = values(&x);
         let (sv, tv) = (values(&scale), values(&shift));
-        let stats: Vec<(Vec<f32>, Vec<f32>)> = xv
-            .par_chunks(f * c)
-            .map(|xb| sequence_stats(xb, c, g, spec.eps))
-            .collect();
+        let mut y = Unwritten::new(b * f * c);
+        // z = x·a + d for sequence bi, with a = rstd·scale, d = shift − mean·a.
+        let coefs = |bi: usize, mean: &[f32], rstd: &[f32]| -> (Vec<f32>, Vec<f32>) {
+            let (m, r) = per_channel(mean, rstd, 0, c, g);
+            let a: Vec<f32> = (0..c).map(|ch| r[ch] * sv[bi * c + ch]).collect();
+            let d: Vec<f32> = (0..c).map(|ch| tv[bi * c + ch] - m[ch] * a[ch]).collect();
+            (a, d)
+        };
+        let stats: Vec<(Vec<f32>, Vec<f32>)> =
+            if b >= PER_SEQUENCE_FROM * rayon::current_num_threads() {
+                // A task per sequence, normalised right after its statistics, while it is in L2.
+                y.slots()
+                    .par_chunks_mut(f * c)
+                    .zip(xv.par_chunks(f * c))
+                    .enumerate()
+                    .map(|(bi, (yb, xb))| {
+                        let (mean, rstd) = sequence_stats(xb, c, g, spec.eps);
+                        let (a, d) = coefs(bi, &mean, &rstd);
+                        normalise_rows(yb, xb, &a, &d, spec.activation);
+                        (mean, rstd)
+                    })
+                    .collect()
+            } else {
+                // Few sequences: all statistics first, then each sequence's rows in several tasks.
+                let stats: Vec<(Vec<f32>, Vec<f32>)> = xv
+                    .par_chunks(f * c)
+                    .map(|xb| sequence_stats(xb, c, g, spec.eps))
+                    .collect();
+                y.slots()
+                    .par_chunks_mut(f * c)
+                    .zip(xv.par_chunks(f * c))
+                    .zip(&stats)
+                    .enumerate()
+                    .for_each(|(bi, ((yb, xb), (mean, rstd)))| {
+                        let (a, d) = coefs(bi, mean, rstd);
+                        yb.par_chunks_mut(ROWS_PER_TASK * c)
+                            .zip(xb.par_chunks(ROWS_PER_TASK * c))
+                            .for_each(|(yr, xr)| normalise_rows(yr, xr, &a, &d, spec.activation));
+                    });
+                stats
+            };
         let mean: Vec<f32> = stats.iter().flat_map(|(m, _)| m.iter().copied()).collect();
         let rstd: Vec<f32> = stats.iter().flat_map(|(_, r)| r.iter().copied()).collect();
-        // z = x·a + d per sequence, with a = rstd·scale, d = shift − mean·a.
-        let coefs: Vec<(Vec<f32>, Vec<f32>)> = (0..b)
-            .map(|bi| {
-                let (m, r) = per_channel(&mean, &rstd, bi, c, g);
-                let a: Vec<f32> = (0..c).map(|ch| r[ch] * sv[bi * c + ch]).collect();
-                let d: Vec<f32> = (0..c).map(|ch| tv[bi * c + ch] - m[ch] * a[ch]).collect();
-                (a, d)
-            })
-            .collect();
-        let mut y = Unwritten::new(b * f * c);
-        y.slots()
-            .par_chunks_mut(f * c)
-            .zip(xv.par_chunks(f * c))
-            .zip(&coefs)
-            .for_each(|((yb, xb), (a, d))| {
-                yb.par_chunks_mut(ROWS_PER_TASK * c)
-                    .zip(xb.par_chunks(ROWS_PER_TASK * c))
-                    .for_each(|(yr, xr)| normalise_rows(yr, xr, a, d, spec.activation));
-            });
         let saved = Saved {
             dims,
             spec,
@@ -586,6 +612,37 @@ mod tests {
             let want = group_norm_act_reference(x, s, t, spec(g, act));
             assert_close("group_norm_act y", got, want, 1e-5);
         }
+    }
+
+    /// The forward's two schedules (a task per sequence, or the statistics first and then
+    /// the rows in several tasks a sequence), picked by sequences per thread, give the same
+    /// bits: three sequences on one thread take the first, on four threads the second.
+    #[test]
+    fn both_forward_schedules_agree_bit_for_bit() {
+        let dev = Device::flex();
+        let x = random([3, 70, 16], &dev) * 3.0 + 5.0;
+        let (s, t) = (random([3, 16], &dev), random([3, 16], &dev));
+        let run = |threads: usize| {
+            let pool = rayon::ThreadPoolBuilder::new()
+                .num_threads(threads)
+                .build()
+                .unwrap();
+            pool.install(|| {
+                group_norm_act(x.clone(), s.clone(), t.clone(), spec(4, Activation::Silu))
+                    .into_data()
+                    .try_to_vec::<f32>()
+                    .unwrap()
+            })
+        };
+        let (per_sequence, two_pass) = (run(1), run(4));
+        assert_eq!(per_sequence.len(), 3 * 70 * 16);
+        assert!(
+            per_sequence
+                .iter()
+                .zip(&two_pass)
+                .all(|(a, b)| a.to_bits() == b.to_bits()),
+            "the two schedules differ"
+        );
     }
 
     #[test]
