@@ -3,12 +3,14 @@
 compare each step with its neighbour: both programs then see the same machine at the same
 moment (on a shared 2-core VM either program's step time moves by a third within minutes).
 
-The network, optimizer and batch are the baseline's own (its make_params and forward, loaded
-from the file); the two steps are timed exactly as its main() times them.
+The network and forward pass are the baseline's own (make_params and forward, loaded from the
+file); the optimizer, the batch and the two step functions below are copies of those in its
+main() (which cannot be imported), timed the same way, one perf_counter span per step.
 
 Protocol (one line each way): after setting up, print `ready <description>`. Then, for each
-request `train N` or `sample N` on stdin, run that many steps and print the median step time
-in ms; at end of input, exit. Anything else gets `error: <what was expected>`.
+request `train N` or `sample N` on stdin, run that many steps, each timed (none untimed), and
+print `<request> <median ms>`, e.g. `train 1 812.5`; at end of input, exit. Anything else gets
+`error: <what was expected>`.
 
 Usage: python bench/pytorch_pair.py [--baseline PATH] --batch B --frames F --channels C
        --width W --threads T
@@ -70,4 +72,4 @@ for line in sys.stdin:
         s = time.perf_counter()
         fn()
         ts.append((time.perf_counter() - s) * 1e3)
-    print(f"{statistics.median(ts):.4f}", flush=True)
+    print(f"{words[0]} {n} {statistics.median(ts):.4f}", flush=True)

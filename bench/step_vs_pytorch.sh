@@ -2,15 +2,16 @@
 # One training step and one sampling step of the QnA-UNet, sinmdm against the PyTorch CPU
 # baseline (../shared/bench/pytorch_step.py), same shapes, same 2 threads, in one run. The two
 # programs alternate step by step: `sinmdm bench step --baseline-cmd` drives the baseline as a
-# step server (bench/pytorch_pair.py: its own network and step, loaded from the file), so each
+# step server (bench/pytorch_pair.py: its network and forward loaded from the file, its steps as its main() runs them), so each
 # of our steps is compared with the baseline's step next to it in time. On one machine either
 # program's step moved by a third within minutes, so runs of ten steps one after the other
-# gave round ratios from 0.33 to 0.63 around a median of 0.42.
+# gave round ratios from 0.31 to 0.76 over several sessions.
 # Writes a Markdown table.
 #
 # Usage: bash bench/step_vs_pytorch.sh [OUT.md]   (default bench/results/step_speed.md)
-#        PAIRS (default 15) alternating pairs of steps per config, ITERS (default 10) the
-#        standalone timings sinmdm also reports (unprepared sampling, peak RSS).
+#        PAIRS (default 15) alternating pairs of steps per config, PAUSE_MS (default 100) the
+#        pause before each turn, ITERS (default 10) the standalone timings sinmdm also reports
+#        (unprepared sampling, peak RSS).
 # Needs: a release build (`cargo build --release -p sinmdm-cli`) and torch
 # (`pip install torch`; set PYTHON=path/to/python with torch, default python3).
 set -euo pipefail
@@ -22,6 +23,7 @@ SINMDM=${SINMDM:-$ROOT/target/release/sinmdm}
 BASELINE=${BASELINE:-$ROOT/../shared/bench/pytorch_step.py}
 ITERS=${ITERS:-10}
 PAIRS=${PAIRS:-15}
+PAUSE_MS=${PAUSE_MS:-100}
 [ -x "$SINMDM" ] || { echo "no $SINMDM: cargo build --release -p sinmdm-cli" >&2; exit 1; }
 [ -f "$BASELINE" ] || { echo "no $BASELINE (../shared is absent)" >&2; exit 1; }
 export RAYON_NUM_THREADS=2 OMP_NUM_THREADS=2
@@ -31,12 +33,13 @@ CONFIGS=(
   "paper 64 128 174 256"
   "fast 16 64 174 128"
 )
+# The server's command line, each word quoted for the shell that `--baseline-cmd` runs it in.
+printf -v server '%q ' "$PYTHON" "$ROOT/bench/pytorch_pair.py" --baseline "$BASELINE"
 tmp=$(mktemp -d)
 for cfg in "${CONFIGS[@]}"; do
   read -r name b f c w <<<"$cfg"
   "$SINMDM" bench step --batch "$b" --frames "$f" --channels "$c" --width "$w" --iters "$ITERS" \
-    --json --pairs "$PAIRS" \
-    --baseline-cmd "'$PYTHON' '$ROOT/bench/pytorch_pair.py' --baseline '$BASELINE'" \
+    --json --pairs "$PAIRS" --pause-ms "$PAUSE_MS" --baseline-cmd "$server" \
     >"$tmp/$name.ours.json"
   "$PYTHON" "$ROOT/bench/torch_gemm.py" $((b * f)) $((3 * w)) "$w" --threads 2 --iters "$ITERS" >"$tmp/$name.torch_gemm.json"
 done
@@ -46,7 +49,7 @@ done
   echo
   echo "Hardware: $(nproc) cores, $(grep -m1 'model name' /proc/cpuinfo | cut -d: -f2 | sed 's/^ //'); $(uname -sr)."
   echo "PyTorch $("$PYTHON" -c 'import torch; print(torch.__version__)'); sinmdm $(git rev-parse --short HEAD 2>/dev/null || echo '?') (release build, Flex backend with the fused kernels)."
-  echo "Both programs with 2 threads, alternating step by step in one run ($(date -u +%Y-%m-%d)): $PAIRS pairs of training steps, then $PAIRS pairs of sampling turns (each the median of 9 steps), each turn after a 100 ms pause, which program goes first alternating from pair to pair. ms = each program's median over its turns; ratio = the median of the pairs' ratios sinmdm / PyTorch, [first, third quartile], then the range."
+  echo "Both programs with 2 threads, alternating step by step in one run ($(date -u +%Y-%m-%d)): $PAIRS pairs of training steps, then $PAIRS pairs of sampling turns (each the median of $("$PYTHON" -c 'import json, sys; print(json.load(open(sys.argv[1]))["paired"]["sample_turn_steps"])' "$tmp/paper.ours.json") steps), each turn after a $PAUSE_MS ms pause, which program goes first alternating from pair to pair. ms = each program's median over its turns; ratio = the median of the pairs' ratios sinmdm / PyTorch, [first, third quartile], then the range."
   echo "Command: \`PYTHON=python-with-torch bash bench/step_vs_pytorch.sh\` (\`sinmdm bench step --baseline-cmd 'python bench/pytorch_pair.py'\`). train = forward + backward + AdamW; sample = one denoising forward, batch 1: for sinmdm a step of a 100-step respaced run, whose timesteps the sampler prepares once (their conditioning in one batch; that preparation's share of a step is included), and, in the next column, the same forward without the preparation (sinmdm's own median of $ITERS steps, against PyTorch's paired median)."
   echo
   echo "| config | B | frames | C | width | PyTorch train ms | sinmdm train ms | ratio | PyTorch sample ms (B=1) | sinmdm sample ms (B=1) | ratio | sinmdm unprepared ms | ratio | sinmdm train peak RSS MiB | RSS growth over the second half of the steps MiB |"

@@ -151,7 +151,7 @@ fn bench_step_alternates_with_a_baseline_server() {
     let dir = scratch("bench_pair");
     let flags = dir.join("flags.txt");
     let server = format!(
-        "f() {{ echo \"$@\" > '{}'; echo ready fake baseline; while read kind n; do echo 1000; done; }}; f",
+        "f() {{ echo \"$@\" > '{}'; echo ready fake baseline; while read kind n; do echo \"$kind $n 1000\"; done; }}; f",
         flags.display()
     );
     let tiny = [
@@ -188,8 +188,13 @@ fn bench_step_alternates_with_a_baseline_server() {
     assert_eq!(paired["baseline"], "fake baseline");
     assert_eq!(paired["pairs"], 3);
     let written = std::fs::read_to_string(&flags).unwrap();
+    let threads = written
+        .split("--threads ")
+        .nth(1)
+        .and_then(|t| t.trim().parse::<usize>().ok());
     assert!(
-        written.contains("--batch 2 --frames 16 --channels 6 --width 32 --threads"),
+        written.contains("--batch 2 --frames 16 --channels 6 --width 32 --threads")
+            && threads.is_some_and(|t| t >= 1),
         "{written}"
     );
     for kind in ["train", "sample"] {

@@ -367,7 +367,8 @@ pub struct BenchStepArgs {
     #[arg(long, value_name = "CMD")]
     pub baseline_cmd: Option<String>,
     /// Alternating pairs of training steps (and of sampling turns) with --baseline-cmd.
-    #[arg(long, default_value_t = 15, requires = "baseline_cmd")]
+    #[arg(long, default_value_t = 15, requires = "baseline_cmd",
+          value_parser = clap::builder::RangedU64ValueParser::<usize>::new().range(1..=10_000))]
     pub pairs: usize,
     /// Pause before each turn, so the other program's threads have gone idle (ms).
     #[arg(long, default_value_t = 100, requires = "baseline_cmd")]

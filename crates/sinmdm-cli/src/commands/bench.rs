@@ -6,8 +6,9 @@
 //! the ratio of each step to the baseline's beside it in time.
 
 use crate::args::{BenchArgs, BenchStepArgs, BenchWhat, DeviceArg};
-use crate::commands::bench_baseline::{Baseline, Shape, Spread, StepKind};
+use crate::commands::bench_baseline::{Baseline, Shape, StepKind};
 use crate::commands::bench_run::peak_memory;
+use crate::commands::bench_spread::Spread;
 use crate::commands::device_of;
 use anyhow::{Result, bail};
 use sinmdm::model::config::UNetConfig;
@@ -34,6 +35,12 @@ pub fn run(args: BenchArgs) -> Result<()> {
 
 fn median_ms(iters: usize, mut f: impl FnMut() -> Result<()>) -> Result<f64> {
     f()?; // warm-up
+    timed_median_ms(iters, f)
+}
+
+/// The median of `iters` timed calls, none untimed (a turn of an alternating comparison, timed
+/// as the baseline server times its own).
+fn timed_median_ms(iters: usize, mut f: impl FnMut() -> Result<()>) -> Result<f64> {
     let mut ts = Vec::with_capacity(iters);
     for _ in 0..iters {
         let s = Instant::now();
@@ -82,9 +89,6 @@ fn alternate(
 fn step(a: BenchStepArgs) -> Result<()> {
     if a.iters == 0 || a.batch == 0 || a.frames == 0 || a.channels == 0 {
         bail!("--iters, --batch, --frames and --channels must be at least 1");
-    }
-    if a.baseline_cmd.is_some() && a.pairs == 0 {
-        bail!("--pairs must be at least 1");
     }
     let device = device_of(a.device)?;
     let mut unet = UNetConfig::paper(a.channels).with_width(a.width);
@@ -190,10 +194,12 @@ fn step(a: BenchStepArgs) -> Result<()> {
                 a.pairs,
                 pause,
                 || {
-                    let ms = median_ms(SAMPLE_TURN_STEPS, || {
+                    let ms = timed_median_ms(SAMPLE_TURN_STEPS, || {
                         denoiser.predict_x0(&x, run.next().unwrap_or(500))?;
                         Ok(())
                     })?;
+                    // The preparation's share, as in sample_step_ms_b1: measured once, before
+                    // the pairs, so this part does not move with the machine.
                     Ok(ms + prepare_ms / SAMPLE_RUN_STEPS as f64)
                 },
             )?;
@@ -202,6 +208,7 @@ fn step(a: BenchStepArgs) -> Result<()> {
                 "command": cmd,
                 "pairs": a.pairs,
                 "pause_ms": a.pause_ms,
+                "sample_turn_steps": SAMPLE_TURN_STEPS,
                 "train": train,
                 "sample": sample,
             })

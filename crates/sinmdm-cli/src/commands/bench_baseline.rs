@@ -5,8 +5,9 @@
 //! ten steps each, one after the other, then give a ratio that moves as much.
 //!
 //! Protocol, one line each way: the server prints `ready <description>` once set up; to each
-//! request `train N` or `sample N` it answers the median of N such steps in milliseconds. At
-//! end of input it exits.
+//! request `train N` or `sample N` it runs N such steps, timing each (none untimed), and answers
+//! `<request> <median ms>` (e.g. `train 1 812.5`), the request echoed so that a stray line is an
+//! error rather than a shifted answer. At end of input it exits.
 
 use anyhow::{Context, Result, anyhow, bail};
 use std::io::{BufRead, BufReader, Write};
@@ -16,6 +17,9 @@ use std::time::Duration;
 
 /// How long the server may take to set up or to answer one request before we give up.
 const ANSWER_TIMEOUT: Duration = Duration::from_secs(600);
+
+/// How long the server may take to exit once its input is closed before it is killed.
+const EXIT_TIMEOUT: Duration = Duration::from_secs(5);
 
 /// The step a request asks for.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -27,6 +31,7 @@ pub enum StepKind {
 }
 
 impl StepKind {
+    /// The request's first word.
     fn word(self) -> &'static str {
         match self {
             StepKind::Train => "train",
@@ -38,10 +43,15 @@ impl StepKind {
 /// The training shape the server must build (passed as `--batch`… flags).
 #[derive(Clone, Copy, Debug)]
 pub struct Shape {
+    /// Training batch size.
     pub batch: usize,
+    /// Frames per sequence.
     pub frames: usize,
+    /// Feature channels.
     pub channels: usize,
+    /// Network width.
     pub width: usize,
+    /// Threads the server may use (ours: the rayon pool's size).
     pub threads: usize,
 }
 
@@ -51,6 +61,8 @@ pub struct Baseline {
     child: Child,
     stdin: Option<ChildStdin>,
     lines: Receiver<std::io::Result<String>>,
+    /// How long one answer may take.
+    timeout: Duration,
     /// What the server said about itself after `ready`.
     pub description: String,
 }
@@ -59,11 +71,20 @@ impl Baseline {
     /// Starts `command` through the shell with the shape's flags appended and waits for its
     /// `ready` line.
     pub fn start(command: &str, shape: Shape) -> Result<Self> {
+        Self::start_with_timeout(command, shape, ANSWER_TIMEOUT)
+    }
+
+    /// [`Baseline::start`] with another limit on each answer (and on setting up).
+    fn start_with_timeout(command: &str, shape: Shape, timeout: Duration) -> Result<Self> {
         let full = format!(
             "{command} --batch {} --frames {} --channels {} --width {} --threads {}",
             shape.batch, shape.frames, shape.channels, shape.width, shape.threads
         );
-        let mut child = shell(&full)
+        let mut command = shell(&full);
+        // Its own process group, so that stopping it stops what the shell started too.
+        #[cfg(unix)]
+        std::os::unix::process::CommandExt::process_group(&mut command, 0);
+        let mut child = command
             .stdin(Stdio::piped())
             .stdout(Stdio::piped())
             .stderr(Stdio::inherit())
@@ -88,6 +109,7 @@ impl Baseline {
             child,
             stdin,
             lines,
+            timeout,
             description: String::new(),
         };
         let first = baseline.answer("setting up")?;
@@ -117,10 +139,15 @@ impl Baseline {
                 )
             })?;
         let line = self.answer(&request)?;
-        match line.trim().parse::<f64>() {
-            Ok(ms) if ms.is_finite() && ms > 0.0 => Ok(ms),
-            _ => bail!(
-                "--baseline-cmd `{}`: expected a step time in ms in answer to {request:?}, got {line:?}",
+        let ms = line
+            .trim()
+            .strip_prefix(&request)
+            .and_then(|rest| rest.trim().parse::<f64>().ok())
+            .filter(|ms| ms.is_finite() && *ms > 0.0);
+        match ms {
+            Some(ms) => Ok(ms),
+            None => bail!(
+                "--baseline-cmd `{}`: expected `{request} <ms>` (a positive step time) in answer to {request:?}, got {line:?}",
                 self.command
             ),
         }
@@ -128,7 +155,7 @@ impl Baseline {
 
     /// The next line from the server, or why there is none.
     fn answer(&mut self, waiting_for: &str) -> Result<String> {
-        match self.lines.recv_timeout(ANSWER_TIMEOUT) {
+        match self.lines.recv_timeout(self.timeout) {
             Ok(Ok(line)) => Ok(line),
             Ok(Err(e)) => Err(e).with_context(|| {
                 format!(
@@ -137,37 +164,69 @@ impl Baseline {
                 )
             }),
             Err(RecvTimeoutError::Timeout) => bail!(
-                "--baseline-cmd `{}`: no answer to {waiting_for:?} within {} s",
+                "--baseline-cmd `{}`: no answer to {waiting_for:?} within {:.1} s",
                 self.command,
-                ANSWER_TIMEOUT.as_secs()
+                self.timeout.as_secs_f64()
             ),
             Err(RecvTimeoutError::Disconnected) => {
-                let status = self.child.wait().map(|s| s.to_string()).unwrap_or_default();
+                let status = self.stop();
                 bail!(
-                    "--baseline-cmd `{}`: it exited ({status}) while we waited for its answer to {waiting_for:?}",
+                    "--baseline-cmd `{}`: its output ended ({status}) while we waited for its answer to {waiting_for:?}",
                     self.command
                 )
             }
         }
     }
-}
 
-impl Drop for Baseline {
     /// Closes the server's input (it exits at end of input) and waits for it; one that does
-    /// not exit within a few seconds is killed.
-    fn drop(&mut self) {
+    /// not exit within [`EXIT_TIMEOUT`] is killed, with its process group. Says how it ended.
+    fn stop(&mut self) -> String {
         self.stdin.take();
-        for _ in 0..50 {
-            if matches!(self.child.try_wait(), Ok(Some(_))) {
-                return;
+        let started = std::time::Instant::now();
+        while started.elapsed() < EXIT_TIMEOUT {
+            match self.child.try_wait() {
+                Ok(Some(status)) => return status.to_string(),
+                Ok(None) => std::thread::sleep(Duration::from_millis(20)),
+                Err(e) => return format!("its status unknown: {e}"),
             }
-            std::thread::sleep(Duration::from_millis(100));
         }
-        let _ = self.child.kill();
+        self.kill_group();
         let _ = self.child.wait();
+        format!("killed after {} s", EXIT_TIMEOUT.as_secs())
+    }
+
+    /// Kills the server's process group (its shell and what the shell started).
+    #[cfg(unix)]
+    #[allow(unsafe_code)]
+    fn kill_group(&mut self) {
+        match i32::try_from(self.child.id()) {
+            // SAFETY: killpg takes two integers; the group is the child's own (process_group(0)).
+            Ok(pgid) => unsafe {
+                libc::killpg(pgid, libc::SIGKILL);
+            },
+            Err(_) => {
+                let _ = self.child.kill();
+            }
+        }
+    }
+
+    /// Kills the server.
+    #[cfg(not(unix))]
+    fn kill_group(&mut self) {
+        let _ = self.child.kill();
     }
 }
 
+impl Drop for Baseline {
+    /// Stops a server still running (see [`Baseline::stop`]).
+    fn drop(&mut self) {
+        if matches!(self.child.try_wait(), Ok(None)) {
+            self.stop();
+        }
+    }
+}
+
+/// `command` run by the platform's shell.
 #[cfg(unix)]
 fn shell(command: &str) -> Command {
     let mut c = Command::new("sh");
@@ -175,6 +234,7 @@ fn shell(command: &str) -> Command {
     c
 }
 
+/// `command` run by the platform's shell.
 #[cfg(not(unix))]
 fn shell(command: &str) -> Command {
     let mut c = Command::new("cmd");
@@ -182,63 +242,9 @@ fn shell(command: &str) -> Command {
     c
 }
 
-/// Summary of a set of ratios: median, quartiles, extremes.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct Spread {
-    pub median: f64,
-    pub q1: f64,
-    pub q3: f64,
-    pub min: f64,
-    pub max: f64,
-}
-
-impl Spread {
-    /// Of a non-empty set of values (None if empty or any value is not finite).
-    pub fn of(values: &[f64]) -> Option<Spread> {
-        if values.is_empty() || values.iter().any(|v| !v.is_finite()) {
-            return None;
-        }
-        let mut v = values.to_vec();
-        v.sort_by(f64::total_cmp);
-        // Linear interpolation between the closest ranks.
-        let at = |q: f64| {
-            let pos = q * (v.len() - 1) as f64;
-            let (lo, hi) = (pos.floor() as usize, pos.ceil() as usize);
-            v[lo] + (v[hi] - v[lo]) * (pos - lo as f64)
-        };
-        Some(Spread {
-            median: at(0.5),
-            q1: at(0.25),
-            q3: at(0.75),
-            min: v[0],
-            max: v[v.len() - 1],
-        })
-    }
-
-    /// As a JSON object.
-    pub fn json(&self) -> serde_json::Value {
-        serde_json::json!({
-            "median": self.median, "q1": self.q1, "q3": self.q3, "min": self.min, "max": self.max,
-        })
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn spread_of_known_values() {
-        let s = Spread::of(&[4.0, 1.0, 3.0, 2.0, 5.0]).unwrap();
-        assert_eq!(
-            (s.median, s.q1, s.q3, s.min, s.max),
-            (3.0, 2.0, 4.0, 1.0, 5.0)
-        );
-        let s = Spread::of(&[1.0, 2.0]).unwrap();
-        assert_eq!((s.median, s.q1, s.q3), (1.5, 1.25, 1.75));
-        assert_eq!(Spread::of(&[]), None);
-        assert_eq!(Spread::of(&[1.0, f64::NAN]), None);
-    }
 
     #[cfg(unix)]
     #[test]
@@ -250,15 +256,16 @@ mod tests {
             width: 4,
             threads: 1,
         };
-        // Echoes its --batch flag's value as every answer: the flags arrive.
-        let echo = "f() { echo ready fake; while read kind n; do echo \"$2\"; done; }; f";
+        // Answers with its --batch flag's value: the flags arrive.
+        let echo = "f() { echo ready fake; while read kind n; do echo \"$kind $n $2\"; done; }; f";
         let mut b = Baseline::start(echo, shape).unwrap();
         assert_eq!(b.description, "fake");
         assert_eq!(b.time(StepKind::Train, 1).unwrap(), 2.0);
         assert_eq!(b.time(StepKind::Sample, 3).unwrap(), 2.0);
         drop(b);
 
-        let err = |cmd: &str| match Baseline::start(cmd, shape)
+        let timeout = Duration::from_secs(20);
+        let err = |cmd: &str| match Baseline::start_with_timeout(cmd, shape, timeout)
             .and_then(|mut b| b.time(StepKind::Train, 1))
         {
             Ok(v) => panic!("`{cmd}` gave {v}"),
@@ -267,13 +274,35 @@ mod tests {
         let e = err("echo hello");
         assert!(e.contains("expected its first line to be `ready"), "{e}");
         let e = err("true");
-        assert!(e.contains("exited") && e.contains("setting up"), "{e}");
-        let e = err("f() { echo ready; read x; echo soon; }; f");
         assert!(
-            e.contains("expected a step time") && e.contains("\"soon\""),
+            e.contains("output ended") && e.contains("setting up"),
             "{e}"
         );
+        let e = err("f() { echo ready; read x; echo soon; }; f");
+        assert!(
+            e.contains("expected `train 1 <ms>`") && e.contains("\"soon\""),
+            "{e}"
+        );
+        // A bare number (an answer without its request) is refused, not taken as the time.
+        let e = err("f() { echo ready; read x; echo 12.5; }; f");
+        assert!(e.contains("expected `train 1 <ms>`"), "{e}");
         let e = err("f() { echo ready; exit 3; }; f");
         assert!(e.contains("train 1"), "{e}");
+        // A server whose output goes elsewhere (the shell replaced by it) ends our pipe at once
+        // and then waits for input that never comes: closing its input ends it.
+        let started = std::time::Instant::now();
+        let e = err("exec sh -c 'read x; echo never' > /dev/null");
+        assert!(
+            e.contains("output ended") && e.contains("setting up"),
+            "{e}"
+        );
+        assert!(started.elapsed() < timeout, "it waited for the timeout");
+        // One that answers nothing times out, with a clear message.
+        let quiet = Duration::from_millis(300);
+        let e = match Baseline::start_with_timeout("sleep 30; true", shape, quiet) {
+            Ok(_) => panic!("`sleep 30` started"),
+            Err(e) => format!("{e:#}"),
+        };
+        assert!(e.contains("no answer to \"setting up\""), "{e}");
     }
 }

@@ -3,6 +3,7 @@
 mod bench;
 mod bench_baseline;
 mod bench_run;
+mod bench_spread;
 mod compose;
 mod convert;
 mod crowd;

@@ -165,7 +165,7 @@ mod fast {
     /// then the output pass over the whole batch from L3. `profile_step` alternating the two
     /// every step, median of the adjacent-step ratios: paper shape 0.990 and 0.995 (79 pairs),
     /// the fast preset's 0.997 (999 pairs). The same arithmetic either way.
-    const PER_SEQUENCE_FROM: usize = 2;
+    pub(super) const PER_SEQUENCE_FROM: usize = 2;
 
     // The loops below have an AVX-512 version besides the AVX2 one: on Zen 5 (`bench_ops`, four
     // alternating runs of two builds, the medians of each run's minimum) the forward ran 0.69×
@@ -616,12 +616,15 @@ mod tests {
 
     /// The forward's two schedules (a task per sequence, or the statistics first and then
     /// the rows in several tasks a sequence), picked by sequences per thread, give the same
-    /// bits: three sequences on one thread take the first, on four threads the second.
+    /// bits: `PER_SEQUENCE_FROM` sequences on one thread take the first, on two threads the
+    /// second.
     #[test]
     fn both_forward_schedules_agree_bit_for_bit() {
         let dev = Device::flex();
-        let x = random([3, 70, 16], &dev) * 3.0 + 5.0;
-        let (s, t) = (random([3, 16], &dev), random([3, 16], &dev));
+        let b = fast::PER_SEQUENCE_FROM.max(1);
+        assert!((fast::PER_SEQUENCE_FROM..2 * fast::PER_SEQUENCE_FROM).contains(&b));
+        let x = random([b, 70, 16], &dev) * 3.0 + 5.0;
+        let (s, t) = (random([b, 16], &dev), random([b, 16], &dev));
         let run = |threads: usize| {
             let pool = rayon::ThreadPoolBuilder::new()
                 .num_threads(threads)
@@ -634,8 +637,8 @@ mod tests {
                     .unwrap()
             })
         };
-        let (per_sequence, two_pass) = (run(1), run(4));
-        assert_eq!(per_sequence.len(), 3 * 70 * 16);
+        let (per_sequence, two_pass) = (run(1), run(2));
+        assert_eq!(per_sequence.len(), b * 70 * 16);
         assert!(
             per_sequence
                 .iter()
